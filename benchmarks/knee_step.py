@@ -15,6 +15,7 @@ import io
 import json
 import pstats
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import mujoco
@@ -50,8 +51,9 @@ def main() -> None:
     print(f"vs thesis (ADAMS, 30 s/s): {THESIS_COMPUTE_S_PER_SIM_S / wall_per_sim:.0f}× faster (target ≥ 120×)")
     print(f"whole scenario incl. geometry + model build: {total:.2f} s")
 
-    # Split of one step under load (600 N on the tibia), in this thread's CPU time (less sensitive to the other
-    # core's load than wall time): the whole step, the Python force callback, and its parts.
+    # One step under load (600 N on the tibia), in this thread's CPU time (less sensitive to the other core's load
+    # than wall time; medians of single steps): the whole step and the force callback, fused (one compiled call, the
+    # default); then the same kernels called one by one from Python (fused=False), timed part by part.
     geometry = load_geometry(spec=spec)
     knee = assemble_knee(
         spec=spec, menisci=True, geometry=geometry, tibia_dofs=[d for d in TIBIA_DOFS if d != "flexion"], gravity=False
@@ -60,24 +62,21 @@ def main() -> None:
     d = mujoco.MjData(m)
     forces = knee.forces
     forces.external_xfrc[knee.knee.tibia_body, 2] = 600.0
-    parts = _time_parts(forces)
     n = 500
     with forces.installed(), single_blas_thread():
         mujoco.mj_forward(m, d)
         for _ in range(300):  # settle under the load
             mujoco.mj_step(m, d)
+        step = _median_time(lambda: mujoco.mj_step(m, d), n)
+        cb = _median_time(lambda: forces(m, d), n)  # the callback alone, at the same state
+        forces.fused = False
+        parts = _time_parts(forces)
+        step_unfused = _median_time(lambda: mujoco.mj_step(m, d), n)
         for key in parts:
             parts[key] = 0.0
-        t = time.thread_time()
         for _ in range(n):
             mujoco.mj_step(m, d)
-        step = (time.thread_time() - t) / n
-        t = time.thread_time()
-        for _ in range(n):
-            forces(m, d)  # the callback alone, at the same state
-        cb = (time.thread_time() - t) / n
-        for key in parts:
-            parts[key] /= 2.0  # accumulated over both loops
+        forces.fused = True
     split = {key: round(value / n * 1e6, 1) for key, value in parts.items()}
     print(
         json.dumps(
@@ -87,9 +86,10 @@ def main() -> None:
                 "contact_patches": len(knee.knee.patches),
                 "contact_samples": knee.contact.sample_count,
                 "step_cpu_us": round(step * 1e6, 1),
-                "python_forces_us": round(cb * 1e6, 1),
-                "mujoco_us": round((step - cb) * 1e6, 1),
-                "python_forces_split_us": split,
+                "forces_callback_us": round(cb * 1e6, 1),
+                "mujoco_and_call_us": round((step - cb) * 1e6, 1),
+                "step_cpu_us_kernel_by_kernel": round(step_unfused * 1e6, 1),
+                "kernel_by_kernel_split_us": split,
             }
         )
     )
@@ -105,6 +105,16 @@ def main() -> None:
         pstats.Stats(prof, stream=s).sort_stats("tottime").print_stats(15)
         print(s.getvalue())
     assert np.isfinite(d.qpos).all()
+
+
+def _median_time(call: Callable[[], object], n: int) -> float:
+    """Median thread-CPU seconds of ``n`` calls."""
+    times = np.empty(n)
+    for i in range(n):
+        t = time.thread_time()
+        call()
+        times[i] = time.thread_time() - t
+    return float(np.median(times))
 
 
 def _time_parts(forces: KneeForceField) -> dict[str, float]:
@@ -127,8 +137,7 @@ def _time_parts(forces: KneeForceField) -> dict[str, float]:
     assert forces.ligaments is not None and forces.contact is not None and forces.menisci is not None
     wrap(forces.ligaments, "apply_with_slopes", "ligaments")
     wrap(forces.contact, "apply", "cartilage_contact_tf_pf")
-    wrap(forces.menisci, "_contacts", "menisci_contacts")
-    wrap(forces.menisci, "_springs_compiled", "menisci_springs")
+    wrap(forces.menisci, "_evaluate", "menisci_evaluate")
     wrap(forces.menisci, "_step", "menisci_newton_step")
     wrap(forces.menisci, "solve", "menisci_solve_total")
     wrap(forces.stabilizer, "cancel_and_commit", "stabiliser_commit")

@@ -58,6 +58,48 @@ def _penetration(
 
 
 @njit(cache=True, inline="always")
+def _cached_penetration(
+    cells: np.ndarray,
+    base: float,
+    strides: np.ndarray,
+    upper: np.ndarray,
+    u0: float,
+    u1: float,
+    u2: float,
+    cache: np.ndarray,
+    ids: np.ndarray,
+    s: int,
+) -> float:
+    """:func:`_penetration` of sample s through its own copy of its cell's coefficients (identical result).
+
+    ``cache`` (S, 8) and ``ids`` (S,) hold, per sample, the coefficients and row of the cell it last fell in
+    (row −1: none yet). Samples move micrometres per step against millimetre cells, so the per-step lookups read
+    these two arrays in sample order (streamed, prefetched) instead of gathering rows scattered over a table of
+    tens of MB; a sample that entered another cell refreshes its copy.
+    """
+    c0 = math.floor(u0)
+    c1 = math.floor(u1)
+    c2 = math.floor(u2)
+    fx = u0 - c0
+    fy = u1 - c1
+    fz = u2 - c2
+    row = int(
+        base
+        + strides[0] * _clip_cell(c0, upper[0])
+        + strides[1] * _clip_cell(c1, upper[1])
+        + strides[2] * _clip_cell(c2, upper[2])
+    )
+    if ids[s] != row:
+        ids[s] = row
+        for i in range(8):
+            cache[s, i] = cells[row, i]
+    c = cache[s]
+    low = c[0] + c[3] * fz + (c[2] + c[6] * fz) * fy
+    high = (c[1] + c[5] * fz + (c[4] + c[7] * fz) * fy) * fx
+    return low + high
+
+
+@njit(cache=True, inline="always")
 def _gradient(
     nodes: np.ndarray,
     base: int,
@@ -125,9 +167,12 @@ def _patch_sums(
     only_candidates: bool,
     sums: np.ndarray,
     delta: np.ndarray,
+    cache: np.ndarray,
+    ids: np.ndarray,
 ) -> int:
     """Σw, Σw·u and max w of patch p over its samples (only the flagged ones if ``only_candidates``), written to
-    ``sums[:, p]`` and ``delta[p]``; returns the number of samples looked up."""
+    ``sums[:, p]`` and ``delta[p]``; returns the number of samples looked up. cache (S, 8), ids (S,): the
+    samples' cell copies (:func:`_cached_penetration`)."""
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
@@ -139,7 +184,7 @@ def _patch_sums(
             continue
         looked_up += 1
         u0, u1, u2 = _grid_index(a, points, s)
-        w = _penetration(cells, cell_base[p], cell_strides[p], cell_upper[p], u0, u1, u2)
+        w = _cached_penetration(cells, cell_base[p], cell_strides[p], cell_upper[p], u0, u1, u2, cache, ids, s)
         if w > 0.0:
             s0 += w
             s1 += w * u0
@@ -166,6 +211,8 @@ def lumped_sums(
     cell_upper: np.ndarray,
     sums: np.ndarray,
     delta: np.ndarray,
+    cache: np.ndarray,
+    ids: np.ndarray,
 ) -> None:
     """Per patch p: Σw, Σw·u (u the shifted index) into ``sums`` (4, P) and δ = max w into ``delta`` (P,).
 
@@ -175,12 +222,14 @@ def lumped_sums(
         patch_start: (P + 1,) first sample of each patch, and S.
         cells: (rows, 8) combined cell-coefficient table of all grids.
         cell_base: (P,) first row of each patch's grid; cell_strides (P, 3); cell_upper (P, 3) = grid shape.
+        cache (S, 8), ids (S,): per-sample cell copies, updated (:func:`_cached_penetration`).
     """
     no_flags = np.zeros(0, dtype=np.bool_)
     for p in range(affine.shape[0]):
         _patch_sums(
-            p, affine[p], points, patch_start, cells, cell_base, cell_strides, cell_upper, no_flags, False, sums, delta
-        )
+            p, affine[p], points, patch_start, cells, cell_base, cell_strides, cell_upper, no_flags, False, sums,
+            delta, cache, ids,
+        )  # fmt: skip
 
 
 @njit(cache=True)
@@ -202,6 +251,8 @@ def lumped_sums_culled(
     candidate: np.ndarray,
     sums: np.ndarray,
     delta: np.ndarray,
+    cache: np.ndarray,
+    ids: np.ndarray,
 ) -> int:
     """:func:`lumped_sums` looking up only candidate samples (``ContactModel``'s culling, compiled).
 
@@ -246,8 +297,9 @@ def lumped_sums_culled(
                 node += int(n1) * node_strides[p, 1] + int(n2) * node_strides[p, 2]
                 candidate[s] = clearance[node] < near_cells[p]
         looked_up += _patch_sums(
-            p, a, points, patch_start, cells, cell_base, cell_strides, cell_upper, candidate, not refresh, sums, delta
-        )
+            p, a, points, patch_start, cells, cell_base, cell_strides, cell_upper, candidate, not refresh, sums,
+            delta, cache, ids,
+        )  # fmt: skip
     return looked_up
 
 
@@ -274,13 +326,19 @@ def element_contacts(
     slope: np.ndarray,
     point: np.ndarray,
     normal: np.ndarray,
+    cache: np.ndarray,
+    ids: np.ndarray,
 ) -> None:
     """Lumped contact of every meniscus element against one grid (``QuasiStaticMenisci._contacts``, one patch).
 
     Per element e: samples p = com + t + R·local (tibia frame) go to the grid frame by ``to_grid``; δ = max
-    penetration, point = penetration-weighted centroid, normal = penetration-weighted sum of the grid gradient
-    (back in tibia axes), F = k δ^e and dF/dδ = k e δ^(e−1); the generalised force F·g, g = [n, (point − c) × n],
-    is added to ``gen[e]`` and the rank-1 stiffness dF/dδ·g gᵀ to ``blocks[e]``.
+    penetration, point = penetration-weighted centroid, normal = the grid's distance gradient at that centroid
+    (back in tibia axes, normalised; as the lumped cartilage patches of ``ContactModel``: one gradient lookup per
+    element instead of one per penetrating sample, whose 8 scattered node reads dominated the lookup's memory
+    traffic — *measured* 180 → 115 µs per evaluation of both menisci); the point is computed from the centroid
+    grid index (the sample → index map is affine, composed once per element). F = k δ^e and dF/dδ = k e δ^(e−1);
+    the generalised force F·g, g = [n, (point − c) × n], is added to ``gen[e]`` and the rank-1 stiffness
+    dF/dδ·g gᵀ to ``blocks[e]``.
 
     Args:
         u: (N, 6) element displacements [t m, φ rad]; rot (N, 3, 3) their rotations; com (N, 3) rest COMs, m.
@@ -290,54 +348,60 @@ def element_contacts(
             (gradient_nodes node-major (n, 3): ``GridTables.gradient_rows``).
         stiffness: k in N/m^e; exponent: e.
         gen (N, 6), blocks (N, 6, 6): accumulated into. force, slope (N,), point, normal (N, 3): written
-        (NaN point/normal out of contact).
+        (NaN point/normal out of contact). cache (S, 8), ids (S,): per-sample cell copies, updated
+        (:func:`_cached_penetration`).
     """
     n = u.shape[0]
     upper = shape.astype(np.float64)
     r = to_grid
+    m = np.empty((3, 4))
+    h = 1.0 / inv_spacing
     for el in range(n):
         cx = com[el, 0] + u[el, 0]
         cy = com[el, 1] + u[el, 1]
         cz = com[el, 2] + u[el, 2]
-        re = rot[el]
+        # shifted grid index of sample l of this element: m[:, :3] l + m[:, 3], m = [Rg Re | Rg c + tg − origin] / h
+        # (+ 1 on the offset: the shifted index); one 3×4 map per element, 9 multiply-adds per sample
+        for i in range(3):
+            for j in range(3):
+                m[i, j] = (r[i, 0] * rot[el, 0, j] + r[i, 1] * rot[el, 1, j] + r[i, 2] * rot[el, 2, j]) * inv_spacing
+            m[i, 3] = (r[i, 0] * cx + r[i, 1] * cy + r[i, 2] * cz + r[i, 3] - origin[i]) * inv_spacing + 1.0
+        m00, m01, m02, m03 = m[0, 0], m[0, 1], m[0, 2], m[0, 3]
+        m10, m11, m12, m13 = m[1, 0], m[1, 1], m[1, 2], m[1, 3]
+        m20, m21, m22, m23 = m[2, 0], m[2, 1], m[2, 2], m[2, 3]
         wsum = 0.0
         deepest = 0.0
-        px = 0.0
-        py = 0.0
-        pz = 0.0
-        nx = 0.0
-        ny = 0.0
-        nz = 0.0
+        q0 = 0.0
+        q1 = 0.0
+        q2 = 0.0
         for s in range(starts[el], starts[el + 1]):
             lx = local[s, 0]
             ly = local[s, 1]
             lz = local[s, 2]
-            x = cx + re[0, 0] * lx + re[0, 1] * ly + re[0, 2] * lz
-            y = cy + re[1, 0] * lx + re[1, 1] * ly + re[1, 2] * lz
-            z = cz + re[2, 0] * lx + re[2, 1] * ly + re[2, 2] * lz
-            g0 = (r[0, 0] * x + r[0, 1] * y + r[0, 2] * z + r[0, 3] - origin[0]) * inv_spacing
-            g1 = (r[1, 0] * x + r[1, 1] * y + r[1, 2] * z + r[1, 3] - origin[1]) * inv_spacing
-            g2 = (r[2, 0] * x + r[2, 1] * y + r[2, 2] * z + r[2, 3] - origin[2]) * inv_spacing
-            w = _penetration(cells, 0.0, cell_strides, upper, g0 + 1.0, g1 + 1.0, g2 + 1.0)
-            if w > 0.0:
-                d0, d1, d2 = _gradient(gradient_nodes, 0, shape, node_strides, g0, g1, g2, True)
-                # grid axes → tibia axes: Rᵀ d
-                t0 = r[0, 0] * d0 + r[1, 0] * d1 + r[2, 0] * d2
-                t1 = r[0, 1] * d0 + r[1, 1] * d1 + r[2, 1] * d2
-                t2 = r[0, 2] * d0 + r[1, 2] * d1 + r[2, 2] * d2
-                wsum += w
-                px += w * x
-                py += w * y
-                pz += w * z
-                nx += w * t0
-                ny += w * t1
-                nz += w * t2
-                if w > deepest:
-                    deepest = w
+            g0 = m00 * lx + m01 * ly + m02 * lz + m03
+            g1 = m10 * lx + m11 * ly + m12 * lz + m13
+            g2 = m20 * lx + m21 * ly + m22 * lz + m23
+            w = max(_cached_penetration(cells, 0.0, cell_strides, upper, g0, g1, g2, cache, ids, s), 0.0)
+            wsum += w
+            q0 += w * g0
+            q1 += w * g1
+            q2 += w * g2
+            deepest = max(deepest, w)
         if deepest > 0.0:
-            px /= wsum
-            py /= wsum
-            pz /= wsum
+            c0 = q0 / wsum - 1.0
+            c1 = q1 / wsum - 1.0
+            c2 = q2 / wsum - 1.0
+            d0, d1, d2 = _gradient(gradient_nodes, 0, shape, node_strides, c0, c1, c2, True)
+            nx = r[0, 0] * d0 + r[1, 0] * d1 + r[2, 0] * d2
+            ny = r[0, 1] * d0 + r[1, 1] * d1 + r[2, 1] * d2
+            nz = r[0, 2] * d0 + r[1, 2] * d1 + r[2, 2] * d2
+            # centroid back to the tibia frame: Rgᵀ (c h + origin − tg)
+            v0 = c0 * h + origin[0] - r[0, 3]
+            v1 = c1 * h + origin[1] - r[1, 3]
+            v2 = c2 * h + origin[2] - r[2, 3]
+            px = r[0, 0] * v0 + r[1, 0] * v1 + r[2, 0] * v2
+            py = r[0, 1] * v0 + r[1, 1] * v1 + r[2, 1] * v2
+            pz = r[0, 2] * v0 + r[1, 2] * v1 + r[2, 2] * v2
             length = math.sqrt(nx * nx + ny * ny + nz * nz)
             if length > 0.0:
                 nx /= length

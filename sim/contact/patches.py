@@ -44,9 +44,7 @@ IntArray = NDArray[np.intp]
 ContactMode = Literal["lumped", "distributed"]
 
 
-def sample_even(
-    mesh: trimesh.Trimesh, count: int, *, seed: int, radius_m: float | None = None
-) -> NDArray[np.float64]:
+def sample_even(mesh: trimesh.Trimesh, count: int, *, seed: int, radius_m: float | None = None) -> NDArray[np.float64]:
     """``trimesh.sample.sample_surface_even`` without its log warning when it returns fewer than ``count``
     points (expected on small pieces; callers check the count themselves). Returns (n, 3) points, n ≤ count."""
     logger = logging.getLogger("trimesh.sample")
@@ -277,11 +275,7 @@ class ContactModel:
         points = [np.asarray(p.points_a_m, dtype=np.float64) for p in ordered]
         shares = []
         for p, pts in zip(ordered, points, strict=True):
-            raw = (
-                np.ones(len(pts))
-                if p.point_areas_m2 is None
-                else np.asarray(p.point_areas_m2, dtype=np.float64)
-            )
+            raw = np.ones(len(pts)) if p.point_areas_m2 is None else np.asarray(p.point_areas_m2, dtype=np.float64)
             shares.append(raw / raw.sum())
         self._counts = np.array([len(p) for p in points], dtype=np.intp)
         self._starts = np.concatenate([[0], np.cumsum(self._counts)[:-1]]).astype(np.intp)
@@ -405,9 +399,7 @@ class ContactModel:
         self._patch_cell_upper = np.ascontiguousarray([b.cell_upper[:, 0] for b in block_of], dtype=np.float64)
         self._sums = np.empty((4, npatch))
         self._delta = np.empty(npatch)
-        self._patch_grid_shape = np.ascontiguousarray(
-            [b.node_upper[:, 0] + 1.0 for b in block_of], dtype=np.float64
-        )
+        self._patch_grid_shape = np.ascontiguousarray([b.node_upper[:, 0] + 1.0 for b in block_of], dtype=np.float64)
         self._patch_node_strides = np.ascontiguousarray([b.node_strides for b in block_of], dtype=np.int64)
         self._patch_node_base = np.array([b.node_offset for b in block_of], dtype=np.int64)
         self._patch_near_cells = np.array([b.near_cells for b in block_of], dtype=np.float64)
@@ -418,6 +410,8 @@ class ContactModel:
         self._body_a_i64 = self._body_a.astype(np.int64)
         self._body_b_i64 = self._body_b.astype(np.int64)
         self._compiled_out = np.empty((npatch, 14))
+        self._cell_cache = np.zeros((self._sample_count, 8))  # per-sample cell copies (sim.contact._kernels)
+        self._cell_ids = np.full(self._sample_count, -1, dtype=np.int64)
         self._affine_out = np.empty((npatch, 3, 4))
         self._index_shift = np.ascontiguousarray(self._index_shift)
 
@@ -505,9 +499,7 @@ class ContactModel:
         np.matmul(affine[self._chunk_patch], self._samples_h, out=self._u_chunks.transpose(1, 0, 2))
         return affine, Rb
 
-    def _penetration(
-        self, u: FloatArray, bounds: Sequence[tuple[int, int, _GridBlock]]
-    ) -> FloatArray:
+    def _penetration(self, u: FloatArray, bounds: Sequence[tuple[int, int, _GridBlock]]) -> FloatArray:
         """Trilinear penetration (−distance, m) at (3, n) shifted indices ``u``; ``bounds``: the columns of each
         grid block. Element-wise only (no reductions), so a sample's value does not depend on which other
         samples are looked up with it."""
@@ -535,9 +527,7 @@ class ContactModel:
                 seg = node[:, lo:hi]
                 clip_cells(seg, block.node_upper)  # the nearest node of the projection on the box
                 np.dot(block.node_strides, seg, out=index[lo:hi])
-                clearance = np.take(
-                    self._clearance, index[lo:hi].astype(np.intp) + block.node_offset, mode="clip"
-                )
+                clearance = np.take(self._clearance, index[lo:hi].astype(np.intp) + block.node_offset, mode="clip")
                 near[lo:hi] = clearance < block.near_cells
         return near
 
@@ -566,6 +556,8 @@ class ContactModel:
                 self._candidate,
                 self._sums,
                 self._delta,
+                self._cell_cache,
+                self._cell_ids,
             )
             return self._sums.copy(), self._delta.copy()
         if self._compiled:
@@ -580,6 +572,8 @@ class ContactModel:
                 self._patch_cell_upper,
                 self._sums,
                 self._delta,
+                self._cell_cache,
+                self._cell_ids,
             )
             return self._sums.copy(), self._delta.copy()
         u = self._u
@@ -708,7 +702,11 @@ class ContactModel:
             out,
             wrench,
         )
-        result = ContactResult(
+        return self.result_from_table(out), wrench
+
+    def result_from_table(self, out: FloatArray) -> ContactResult:
+        """A :class:`ContactResult` (own copies) from the (P, 14) per-patch table ``lumped_forces`` writes."""
+        return ContactResult(
             names=self.names,
             penetration_m=out[:, 0].copy(),
             penetration_rate_m_s=out[:, 1].copy(),
@@ -718,7 +716,58 @@ class ContactModel:
             stiffness_N_per_m=out[:, 9].copy(),
             damping_Ns_per_m=out[:, 10].copy(),
         )
-        return result, wrench
+
+    @property
+    def fusable(self) -> bool:
+        """Whether :meth:`kernel_tables` serves a compiled caller (lumped law, compiled lookup)."""
+        return self._compiled
+
+    @property
+    def culls(self) -> bool:
+        """Whether the lookup culls far samples (then ``kernel_tables`` carries the culling state)."""
+        return self._cull
+
+    def kernel_tables(self) -> tuple[object, ...]:
+        """The arrays the compiled lumped evaluation reads and updates (``sim.model._forcefield_kernels``), in
+        its order; the culling state in it is this model's own (updated in place by the caller)."""
+        return (
+            self._body_a_i64,
+            self._body_b_i64,
+            self._patch_inv_spacing,
+            self._index_shift,
+            self._affine_out,
+            self._reference,
+            self._radius,
+            self._patch_move_limit,
+            self._points,
+            self._patch_bounds,
+            self._cells,
+            self._patch_cell_base,
+            self._patch_cell_strides,
+            self._patch_cell_upper,
+            self._clearance,
+            self._patch_node_base,
+            self._patch_node_strides,
+            self._patch_near_cells,
+            self._candidate,
+            self._sums,
+            self._delta,
+            self._order_i64,
+            self._rootid_i64,
+            self._patch_origin,
+            self._patch_spacing,
+            self._patch_grid_shape,
+            self._gradient_rows,
+            self._law_c,
+            self._cell_cache,
+            self._cell_ids,
+        )
+
+    def record_external_evaluation(self, *, wrench: FloatArray, looked_up: int) -> None:
+        """Book an evaluation a compiled caller made with :meth:`kernel_tables` and added to ``xfrc_applied``
+        after resetting it (as ``forget_applied`` + ``apply``): wrench (nbody, 6), samples looked up."""
+        self._applied = wrench
+        self._looked_up = looked_up
 
     def _empty_result(self) -> ContactResult:
         npatch = len(self._body_a)
@@ -793,9 +842,7 @@ class ContactModel:
         normal[loaded] = resultant[loaded] / force[loaded, None]
 
         self._accumulate(wrench, data, np.arange(npatch), resultant, moment)
-        result = self._result(
-            delta, rate, force, point, normal, per_patch(sample_slope), per_patch(sample_damping)
-        )
+        result = self._result(delta, rate, force, point, normal, per_patch(sample_slope), per_patch(sample_damping))
         penetration_all = np.zeros(len(penetration))
         penetration_all[hit] = weight
         force_all = np.zeros(len(penetration))

@@ -9,11 +9,27 @@ here). Units SI; generalised coordinates per element [t (m), φ (rad)] in the ti
 from __future__ import annotations
 
 import math
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numba import njit
 
-__all__ = ["assemble_banded", "banded_matvec", "rotation_matrices", "spring_forces"]
+import sim.contact._kernels as _contact_kernels
+from sim.contact._kernels import element_contacts
+from sim.kernel_cache import refresh_if_sources_changed
+
+__all__ = [
+    "assemble_banded",
+    "banded_matvec",
+    "block_factor",
+    "block_solve",
+    "chord_step",
+    "evaluate",
+    "levenberg_marquardt",
+    "rotation_matrices",
+    "spring_forces",
+]
 
 
 @njit(cache=True)
@@ -178,3 +194,316 @@ def banded_matvec(ab: np.ndarray, band: int, x: np.ndarray) -> np.ndarray:
             y[j] += v * x[i]
     return y
 
+
+@njit(cache=True)
+def block_factor(ab: np.ndarray, band: int, factor: np.ndarray) -> bool:
+    """Block Cholesky A = L Lᵀ of the menisci's block-tridiagonal matrix (6×6 blocks, one per element: links and
+    springs couple chain neighbours only; ``QuasiStaticMenisci`` checks this), read from upper banded storage ab
+    (band + 1, 6N) (LAPACK layout, as :func:`assemble_banded` writes it).
+
+    factor (2N, 6, 6) is written: [:N] the lower-triangular diagonal blocks L_e, [N:] the sub-diagonal blocks
+    M_e = L[e + 1, e]. Per element: S = A_ee − M_{e−1} M_{e−1}ᵀ, L_e = chol(S), M_e = A[e + 1, e] L_e⁻ᵀ. The same
+    ~22 k multiply-adds as a banded factorisation, but on fixed 6×6 loops the compiler unrolls (*measured* here:
+    scalar banded loops of ≤ 11 terms ran ~100 µs, LAPACK ``dpbtrf`` ~60 µs). Returns False when a pivot is not
+    positive.
+    """
+    n = factor.shape[0] // 2
+    s = np.empty((6, 6))
+    for e in range(n):
+        c = 6 * e
+        for p in range(6):
+            for q in range(p, 6):
+                v = ab[band + p - q, c + q]  # A[c + p, c + q], p ≤ q
+                if e > 0:
+                    for k in range(6):
+                        v -= factor[n + e - 1, p, k] * factor[n + e - 1, q, k]
+                s[p, q] = v
+                s[q, p] = v
+        for j in range(6):
+            d = s[j, j]
+            for k in range(j):
+                d -= factor[e, j, k] * factor[e, j, k]
+            if not d > 0.0:
+                return False
+            d = math.sqrt(d)
+            factor[e, j, j] = d
+            inv = 1.0 / d
+            for i in range(j + 1, 6):
+                v = s[i, j]
+                for k in range(j):
+                    v -= factor[e, i, k] * factor[e, j, k]
+                factor[e, i, j] = v * inv
+                factor[e, j, i] = 0.0
+        if e + 1 < n:
+            for r in range(6):  # row r of M_e solves L_e m = (row r of A[e + 1, e])
+                for q in range(6):
+                    v = ab[band + q - 6 - r, c + 6 + r]  # A[c + q, c + 6 + r]
+                    for k in range(q):
+                        v -= factor[e, q, k] * factor[n + e, r, k]
+                    factor[n + e, r, q] = v / factor[e, q, q]
+    return True
+
+
+@njit(cache=True)
+def block_solve(factor: np.ndarray, b: np.ndarray, x: np.ndarray) -> None:
+    """x = A⁻¹ b (6N,) from the :func:`block_factor` of A: L y = b, then Lᵀ x = y, block by block."""
+    n = factor.shape[0] // 2
+    t = np.empty(6)
+    for e in range(n):  # y_e = L_e⁻¹ (b_e − M_{e−1} y_{e−1})
+        c = 6 * e
+        for p in range(6):
+            v = b[c + p]
+            if e > 0:
+                for k in range(6):
+                    v -= factor[n + e - 1, p, k] * x[c - 6 + k]
+            t[p] = v
+        for p in range(6):
+            v = t[p]
+            for k in range(p):
+                v -= factor[e, p, k] * x[c + k]
+            x[c + p] = v / factor[e, p, p]
+    for e in range(n - 1, -1, -1):  # x_e = L_e⁻ᵀ (y_e − M_eᵀ x_{e+1})
+        c = 6 * e
+        for p in range(6):
+            v = x[c + p]
+            if e + 1 < n:
+                for r in range(6):
+                    v -= factor[n + e, r, p] * x[c + 6 + r]
+            t[p] = v
+        for p in range(5, -1, -1):
+            v = t[p]
+            for k in range(p + 1, 6):
+                v -= factor[e, k, p] * x[c + k]
+            x[c + p] = v / factor[e, p, p]
+
+
+@njit(cache=True)
+def chord_step(
+    r: np.ndarray,
+    blocks: np.ndarray,
+    base: np.ndarray,
+    band: int,
+    element: np.ndarray,
+    anchor_element: np.ndarray,
+    stiffness: np.ndarray,
+    tension: np.ndarray,
+    gb: np.ndarray,
+    ga: np.ndarray,
+    damping: float,
+    reuse: bool,
+    refactor_every: int,
+    factor: np.ndarray,
+    state: np.ndarray,
+    max_step_m: float,
+    max_step_rad: float,
+    step: np.ndarray,
+) -> bool:
+    """The Levenberg–Marquardt step of ``QuasiStaticMenisci._step`` (compiled): (J + λ diag J) Δu = r, capped.
+
+    ``state`` (2,) int64 = [factor held (0/1), times reused]: with ``reuse`` a held factor younger than
+    ``refactor_every`` serves again (chord step); else the matrix is assembled (:func:`assemble_banded`) and
+    factored into ``factor`` (2N, 6, 6) (:func:`block_factor`). r (6N,) N / N·m; step (N, 6) written, m / rad.
+    Returns False when the matrix is not
+    positive definite (the factor is dropped).
+    """
+    if reuse and state[0] == 1 and state[1] < refactor_every:
+        state[1] += 1
+    else:
+        ab = assemble_banded(base, band, blocks, element, anchor_element, stiffness, tension, gb, ga, damping)
+        if not block_factor(ab, band, factor):
+            state[0] = 0
+            return False
+        state[0] = 1
+        state[1] = 0
+    flat = step.reshape(-1)
+    block_solve(factor, r, flat)
+    biggest = 0.0
+    turn = 0.0
+    for e in range(step.shape[0]):
+        for i in range(3):
+            biggest = max(biggest, abs(step[e, i]))
+            turn = max(turn, abs(step[e, 3 + i]))
+    shrink = min(1.0, max_step_m / max(biggest, 1e-300), max_step_rad / max(turn, 1e-300))
+    if shrink < 1.0:
+        for i in range(flat.shape[0]):
+            flat[i] *= shrink
+    return True
+
+
+@njit(cache=True)
+def _element_contacts(
+    u: np.ndarray,
+    rot: np.ndarray,
+    com: np.ndarray,
+    patch: tuple[Any, ...],
+    to_grid: np.ndarray,
+    gen: np.ndarray,
+    blocks: np.ndarray,
+    out: tuple[Any, ...],
+) -> None:
+    """:func:`sim.contact._kernels.element_contacts` with a patch's tables and outputs as tuples."""
+    element_contacts(
+        u, rot, com, patch[0], patch[1], to_grid, patch[2], patch[3], patch[4], patch[5], patch[6], patch[7],
+        patch[8], patch[9], patch[10], gen, blocks, out[0], out[1], out[2], out[3], patch[11], patch[12],
+    )  # fmt: skip
+
+
+@njit(cache=True)
+def evaluate(
+    u: np.ndarray,
+    com: np.ndarray,
+    tibia_in_femur: np.ndarray,
+    femur_patch: tuple[Any, ...],
+    tibia_patch: tuple[Any, ...],
+    springs: tuple[Any, ...],
+    base: np.ndarray,
+    band: int,
+    rot: np.ndarray,
+    gen: np.ndarray,
+    blocks: np.ndarray,
+    femur_out: tuple[Any, ...],
+    tibia_out: tuple[Any, ...],
+    spring_out: tuple[Any, ...],
+    r: np.ndarray,
+    femur_wrench: np.ndarray,
+) -> float:
+    """``QuasiStaticMenisci._evaluate`` in one call: residual r (6N,) = contact + spring generalised forces − links·u
+    at u (N, 6), the contact blocks, the per-patch info and the springs' tensions/Jacobians; returns max |r| (N).
+
+    Patches as tuples (local, bounds, origin, inv_spacing, cells, cell_strides, shape, gradient_rows,
+    node_strides, stiffness, exponent, cell cache, cell ids), their outputs (force, slope, point, normal); springs
+    (element, local, anchor_element, anchor_local, stiffness, rest_length) and their outputs (tension, gb, ga).
+    rot, gen, blocks: scratch (N, 3, 3), (N, 6), (N, 6, 6). femur_wrench (6,): force N and moment about the tibia
+    origin N·m of the femur contacts on the elements, tibia frame (``MeniscusState.femur_wrench_on_tibia_frame``).
+    """
+    n = u.shape[0]
+    rot[:, :, :] = rotation_matrices(u[:, 3:])
+    gen[:, :] = 0.0
+    blocks[:, :, :] = 0.0
+    _element_contacts(u, rot, com, femur_patch, tibia_in_femur, gen, blocks, femur_out)
+    _element_contacts(u, rot, com, tibia_patch, np.eye(4), gen, blocks, tibia_out)
+    spring_out[0][:] = 0.0
+    if springs[0].shape[0]:
+        spring_forces(
+            u, rot, com, springs[0], springs[1], springs[2], springs[3], springs[4], springs[5], gen,
+            spring_out[0], spring_out[1], spring_out[2],
+        )  # fmt: skip
+    flat = u.reshape(-1)
+    links = banded_matvec(base, band, flat)
+    g = gen.reshape(-1)
+    worst = 0.0
+    for i in range(6 * n):
+        r[i] = g[i] - links[i]
+        worst = max(worst, abs(r[i]))
+    force, point, normal = femur_out[0], femur_out[2], femur_out[3]
+    femur_wrench[:] = 0.0
+    for e in range(n):
+        f = force[e]
+        if f > 0.0:
+            fx, fy, fz = f * normal[e, 0], f * normal[e, 1], f * normal[e, 2]
+            px, py, pz = point[e, 0], point[e, 1], point[e, 2]
+            femur_wrench[0] += fx
+            femur_wrench[1] += fy
+            femur_wrench[2] += fz
+            femur_wrench[3] += py * fz - pz * fy
+            femur_wrench[4] += pz * fx - px * fz
+            femur_wrench[5] += px * fy - py * fx
+    return worst
+
+
+@njit(cache=True)
+def levenberg_marquardt(
+    u: np.ndarray,
+    com: np.ndarray,
+    pose: np.ndarray,
+    femur_patch: tuple[Any, ...],
+    tibia_patch: tuple[Any, ...],
+    springs: tuple[Any, ...],
+    base: np.ndarray,
+    band: int,
+    lam: np.ndarray,
+    settings: np.ndarray,
+    factor: np.ndarray,
+    factor_state: np.ndarray,
+    rot: np.ndarray,
+    gen: np.ndarray,
+    step: np.ndarray,
+    current: tuple[Any, ...],
+    trial: tuple[Any, ...],
+    residual: float,
+) -> tuple[int, int, float]:
+    """The out-of-balance branch of ``QuasiStaticMenisci.solve`` (compiled, same rule): Levenberg–Marquardt steps
+    from u, each kept only if it lowers the residual norm; λ (``lam`` (1,)) shrinks ×4 on success and grows ×8 on
+    failure; up to settings' max_iterations, extended one by one (up to max_iterations_hard) while out of balance.
+
+    ``current`` = (blocks, r, femur out, tibia out, spring out, femur wrench): the evaluation at u on entry, the
+    accepted one on return; ``trial``: buffers of the same shapes. settings (7,) = [residual limit N,
+    max_iterations, max_iterations_hard, tolerance m, max step m, max step rad, refactor_every]. u (N, 6) is
+    updated only on success.
+
+    Returns:
+        (status, iterations, max residual N): status 0 done, 2 matrix not positive definite (u unchanged).
+    """
+    residual_limit = settings[0]
+    max_iterations = int(settings[1])
+    hard = int(settings[2])
+    tolerance = settings[3]
+    blocks, r, femur_out, tibia_out, spring_out, wrench = current
+    t_blocks, t_r, t_femur, t_tibia, t_spring, t_wrench = trial
+    work = u.copy()
+    trial_u = np.empty_like(u)
+    norm = math.sqrt(np.sum(r * r))
+    iterations = 0
+    limit = max_iterations
+    while iterations < limit:
+        iterations += 1
+        ok = chord_step(
+            r, blocks, base, band, springs[0], springs[2], springs[4], spring_out[0], spring_out[1], spring_out[2],
+            lam[0], False, int(settings[6]), factor, factor_state, settings[4], settings[5], step,
+        )  # fmt: skip
+        if not ok:
+            return 2, iterations, residual
+        biggest = 0.0
+        for e in range(u.shape[0]):
+            for i in range(3):
+                biggest = max(biggest, abs(step[e, i]))
+        trial_u[:, :] = work + step
+        worst = evaluate(
+            trial_u, com, pose, femur_patch, tibia_patch, springs, base, band, rot, gen, t_blocks, t_femur, t_tibia,
+            t_spring, t_r, t_wrench,
+        )  # fmt: skip
+        norm_t = math.sqrt(np.sum(t_r * t_r))
+        if norm_t <= norm:
+            work[:, :] = trial_u
+            norm = norm_t
+            residual = worst
+            blocks[...] = t_blocks
+            r[:] = t_r
+            femur_out[0][:] = t_femur[0]
+            femur_out[1][:] = t_femur[1]
+            femur_out[2][:, :] = t_femur[2]
+            femur_out[3][:, :] = t_femur[3]
+            tibia_out[0][:] = t_tibia[0]
+            tibia_out[1][:] = t_tibia[1]
+            tibia_out[2][:, :] = t_tibia[2]
+            tibia_out[3][:, :] = t_tibia[3]
+            spring_out[0][:] = t_spring[0]
+            spring_out[1][:, :] = t_spring[1]
+            spring_out[2][:, :] = t_spring[2]
+            wrench[:] = t_wrench
+            lam[0] = max(lam[0] / 4.0, 1e-6)
+            if biggest < tolerance or residual <= 0.2 * residual_limit:
+                break
+        else:
+            lam[0] = min(lam[0] * 8.0, 1e6)
+        if iterations == limit and residual > residual_limit and limit < hard:
+            limit += 1  # out of balance: keep iterating (bounded) rather than carry a large residual on
+    u[:, :] = work
+    return 0, iterations, residual
+
+
+refresh_if_sources_changed(
+    kernels=[_element_contacts, evaluate, levenberg_marquardt],
+    sources=[Path(__file__), Path(_contact_kernels.__file__ or "")],
+    name="qs_kernels",
+)

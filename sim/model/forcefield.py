@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -17,6 +18,7 @@ from numpy.typing import NDArray
 
 from sim.contact.patches import ContactModel, ContactResult
 from sim.forces.ligament import LigamentBinder
+from sim.model._forcefield_kernels import commit, knee_forces, knee_forces_with_menisci
 from sim.model.knee import KneeModel
 from sim.model.meniscus_qs import MeniscusState, QuasiStaticMenisci
 from sim.model.stabilizer import ImplicitStabilizer, point_jacobian_rows
@@ -54,8 +56,11 @@ class KneeForceField:
         contact: ContactModel | None,
         menisci: QuasiStaticMenisci | None = None,
         compiled: bool = True,
+        fused: bool = True,
     ) -> None:
-        """``compiled``: stabiliser terms by the compiled kernels (False: the NumPy reference path)."""
+        """``compiled``: stabiliser terms by the compiled kernels (False: the NumPy reference path). ``fused`` (with
+        ``compiled`` and compiled contact/menisci): the whole callback in three compiled calls
+        (``sim.model._forcefield_kernels``; False: the same kernels called one by one from Python)."""
         m = knee.model
         self.compiled = compiled
         self.menisci = menisci
@@ -122,11 +127,215 @@ class KneeForceField:
             self._qs_signs = np.tile(np.array(signs), (n, 1))
             self._qs_dofs = m.jnt_dofadr[self._qs_joints].astype(np.int64)
             self._qs_zero_damping = np.zeros(n)
-        self.last = ForceSnapshot(ligament_tension_N=np.zeros(len(ids)), contact=None)
+        self._last = ForceSnapshot(ligament_tension_N=np.zeros(len(ids)), contact=None)
+        self._pending: tuple[NDArray[np.float64], MeniscusState | None, bool] | None = None
         self.evaluations = 0
+        self.fused = bool(
+            fused
+            and compiled
+            and self.ligaments is not None
+            and contact is not None
+            and contact.fusable
+            and (menisci is None or menisci.compiled)
+        )
+        if self.fused:
+            self._setup_fused()
+
+    @property
+    def last(self) -> ForceSnapshot:
+        """Forces of the last evaluation (built on first access after a fused evaluation; own copies)."""
+        if self._pending is not None:
+            tension, qs_state, tracked = self._pending
+            self._pending = None
+            if tracked:
+                assert self.menisci is not None
+                qs_state = self.menisci.tracked_state(
+                    u=self._qs_u_reported,
+                    femur=self._qs_femur_out,
+                    tibia=self._qs_tibia_out,
+                    tension=self._qs_spring_out[0],
+                    femur_wrench=self._qs_femur_wrench,
+                    residual_N=self._qs_residual,
+                    iterations=self._qs_iterations,
+                )
+            assert self.contact is not None
+            self._last = ForceSnapshot(
+                ligament_tension_N=tension.copy(),
+                contact=self.contact.result_from_table(self._contact_out),
+                menisci=qs_state,
+            )
+        return self._last
+
+    @last.setter
+    def last(self, snapshot: ForceSnapshot) -> None:
+        self._pending = None
+        self._last = snapshot
+
+    def _setup_fused(self) -> None:
+        """Static tables and output buffers of the fused callback."""
+        m = self.model
+        assert self.ligaments is not None and self.contact is not None
+        lig = self.ligaments
+        self._lig_tables = (
+            lig.tendon_ids,
+            lig.stiffness_N,
+            lig.zero_load_length_m,
+            float(lig.eps1),
+            lig.damping_Ns_per_m,
+            lig._entries.astype(np.int64),
+            lig._rows.astype(np.int64),
+            lig._dofs,
+            self._lig_entries,
+            self._lig_dofs,
+        )
+        self._tension_out = np.zeros(len(lig.tendon_ids))
+        npatch = len(self.contact.patches)
+        self._contact_out = np.zeros((npatch, 14))
+        self._contact_wrench = np.zeros((m.nbody, 6))
+        self._patch_terms = (self._patch_joints, self._patch_signs, self._patch_dofs)
+        stab = self.stabilizer
+        self._model_arrays = (m.jnt_stiffness, m.dof_damping, m.qpos_spring)
+        self._commit_ids = (
+            stab.joint_ids,
+            stab._dof,
+            m.jnt_qposadr[stab.joint_ids].astype(np.int64),
+        )
+        self._contact_tables = self.contact.kernel_tables()  # its arrays are updated in place, never replaced
+        self._views_of: mujoco.MjData | None = None
+        self._views: tuple[NDArray[np.float64], ...] = ()
+        self._commit_tables: tuple[Any, ...] = ()
+        if self.menisci is not None:
+            qs = self.menisci
+            n = qs.n_elements
+            ms = len(qs.springs.element)
+            self._bodies = np.array([self.knee.tibia_body, self.knee.femur_body], dtype=np.int64)
+            self._qs_terms = (self._qs_joints, self._qs_signs, self._qs_dofs, self._qs_zero_damping)
+            self._qs_u_reported = np.zeros((n, 6))
+            self._qs_femur_out = (np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)))
+            self._qs_tibia_out = (np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)))
+            self._qs_spring_out = (np.zeros(ms), np.zeros((ms, 6)), np.zeros((ms, 6)))
+            self._qs_scratch = (
+                np.zeros((n, 3, 3)),
+                np.zeros((n, 6)),
+                np.zeros((n, 6, 6)),
+                np.zeros(6 * n),
+                np.zeros((n, 6)),
+                np.zeros((n, 3)),
+                np.zeros((n, 3)),
+                np.eye(4),
+            )
+            self._qs_femur_wrench = np.zeros(6)
+            self._qs_residual = 0.0
+            self._qs_iterations = 1
+            self._qs_trial = (
+                np.zeros((n, 6, 6)),
+                np.zeros(6 * n),
+                (np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3))),
+                (np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3))),
+                (np.zeros(ms), np.zeros((ms, 6)), np.zeros((ms, 6))),
+                np.zeros(6),
+            )
+
+    def _data_views(self, d: mujoco.MjData) -> tuple[NDArray[np.float64], ...]:
+        """The MuJoCo arrays the fused kernels read and write (views, cached per ``MjData``)."""
+        if d is not self._views_of:
+            self._commit_tables = (d.qpos, d.qvel, *self._model_arrays, *self._commit_ids)
+            self._views = (
+                d.xpos,
+                d.xmat,
+                d.xipos,
+                d.xaxis,
+                d.xanchor,
+                d.cvel,
+                d.subtree_com,
+                d.ten_J,
+                d.ten_length,
+                d.ten_velocity,
+                d.qfrc_passive,
+                d.xfrc_applied,
+            )
+            self._views_of = d
+        return self._views
+
+    def _call_fused(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """The callback in one compiled call; an out-of-balance meniscus step falls back to the full iteration."""
+        assert self.contact is not None
+        data = self._data_views(d)
+        stab = self.stabilizer
+        stab_tables = (stab.enabled, stab._weight, stab._k_diag, stab._c_diag, stab._is_hinge)
+        qs_state: MeniscusState | None = None
+        tracked = False
+        if self.menisci is None:
+            looked_up = knee_forces(
+                data,
+                self.external_xfrc,
+                self._lig_tables,
+                stab_tables,
+                self._contact_tables,
+                self.contact.culls,
+                self._patch_terms,
+                self._tension_out,
+                self._contact_out,
+                self._contact_wrench,
+                self._commit_tables,
+            )
+        else:
+            qs = self.menisci
+            looked_up, status, iterations, residual = knee_forces_with_menisci(
+                data,
+                self.external_xfrc,
+                self._lig_tables,
+                stab_tables,
+                self._contact_tables,
+                self.contact.culls,
+                self._patch_terms,
+                self._tension_out,
+                self._contact_out,
+                self._contact_wrench,
+                self._commit_tables,
+                self._bodies,
+                qs.tracking_tables(),
+                self._qs_terms,
+                qs.u,
+                self._qs_u_reported,
+                self._qs_femur_out,
+                self._qs_tibia_out,
+                self._qs_spring_out,
+                self._qs_scratch,
+                self._qs_femur_wrench,
+                self._qs_trial,
+            )
+            qs.after_tracking()
+            if status == 0:
+                tracked = True
+                self._qs_residual = float(residual)
+                self._qs_iterations = int(iterations)
+            else:  # the compiled solve failed: the Python one reports the error (or recovers), then the commit
+                qs_state = self._apply_menisci(m, d)
+                qpos, qvel, stiffness, damping, spring, joint_ids, dofs, qadr = self._commit_tables
+                commit(
+                    d.qfrc_passive,
+                    qpos,
+                    qvel,
+                    stiffness,
+                    damping,
+                    spring,
+                    joint_ids,
+                    dofs,
+                    qadr,
+                    stab._k_diag,
+                    stab._c_diag,
+                    stab.enabled,
+                )
+        self.contact.record_external_evaluation(wrench=self._contact_wrench, looked_up=int(looked_up))
+        self._pending = (self._tension_out, qs_state, tracked)
+        self.evaluations += 1
 
     def __call__(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         """The passive callback body."""
+        if self.fused:
+            self._call_fused(m, d)
+            return
         stab = self.stabilizer
         stab.begin()
         tension = np.zeros(0)

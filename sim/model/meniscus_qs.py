@@ -19,6 +19,7 @@ a modified Newton iteration with a banded Cholesky solve, warm-started from the 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg
@@ -30,7 +31,12 @@ from sim.contact._kernels import element_contacts
 from sim.contact._lookup import GridTables, grid_tables, penetration
 from sim.contact.sdf import SignedDistanceGrid
 from sim.forces.contact_law import _contact_law_arrays
-from sim.model._qs_kernels import assemble_banded, banded_matvec, rotation_matrices, spring_forces
+from sim.model._qs_kernels import (
+    assemble_banded,
+    chord_step,
+    evaluate,
+    spring_forces,
+)
 from sim.vectors import cross
 
 FloatArray = NDArray[np.float64]
@@ -59,9 +65,15 @@ class ElementPatches:
     """(3,) grid nodes per axis."""
     node_strides: IntArray = field(init=False)
     """(3,) node strides of the flattened gradient field."""
+    cell_cache: FloatArray = field(init=False)
+    """(S, 8) each sample's copy of its current cell's coefficients (``sim.contact._kernels``)."""
+    cell_ids: IntArray = field(init=False)
+    """(S,) the cell row of that copy (−1: none)."""
 
     def __post_init__(self) -> None:
         self.tables = grid_tables(self.grid)  # shared fast trilinear tables (sim/contact/_lookup.py)
+        self.cell_cache = np.zeros((len(self.element), 8))
+        self.cell_ids = np.full(len(self.element), -1, dtype=np.int64)
         self.bounds = np.append(self.starts, len(self.element)).astype(np.int64)
         self.local_m = np.ascontiguousarray(self.local_m, dtype=np.float64)
         self.shape = np.asarray(self.tables.shape, dtype=np.int64)
@@ -138,7 +150,20 @@ class _SpringJacobian:
 
 _SpringStiffness = list[tuple[IntArray, FloatArray]] | _SpringJacobian
 _PatchInfo = tuple[FloatArray, FloatArray, FloatArray, FloatArray]
-_Evaluation = tuple[FloatArray, FloatArray, _SpringStiffness, FloatArray, list[_PatchInfo]]
+
+
+class _Evaluation(NamedTuple):
+    """One evaluation at u: residual (6N,) N / N·m, contact blocks (N, 6, 6), spring stiffness, tensions (M,) N,
+    per-patch info (force N, dF/dδ N/m, point m, normal), the femur contacts' wrench on the elements (6,) (tibia
+    frame, moment about its origin) and max |residual| N."""
+
+    residual: FloatArray
+    blocks: FloatArray
+    springs: _SpringStiffness
+    tension: FloatArray
+    info: list[_PatchInfo]
+    femur_wrench: FloatArray
+    worst: float
 
 
 @dataclass
@@ -199,6 +224,58 @@ class QuasiStaticMenisci:
         self._spring_anchor_local = np.ascontiguousarray(sp.anchor_local_m, dtype=np.float64).reshape(-1, 3)
         self._spring_k = np.ascontiguousarray(sp.stiffness_N_per_m, dtype=np.float64)
         self._spring_rest = np.ascontiguousarray(sp.rest_length_m, dtype=np.float64)
+        if sorted(p.on_femur for p in self.patches) != [False, True]:
+            raise ValueError("the quasi-static menisci take one femur and one tibia sample set")
+        self._femur_patch = next(i for i, p in enumerate(self.patches) if p.on_femur)
+        self._tibia_patch = next(i for i, p in enumerate(self.patches) if not p.on_femur)
+        self._kernel_patches = tuple(
+            (
+                p.local_m,
+                p.bounds,
+                np.ascontiguousarray(p.grid.origin_m, dtype=np.float64),
+                float(1.0 / p.grid.spacing_m),
+                p.tables.cells,
+                p.tables.cell_strides,
+                p.shape,
+                p.tables.gradient_rows,
+                p.node_strides,
+                float(p.stiffness),
+                float(p.exponent),
+                p.cell_cache,
+                p.cell_ids,
+            )
+            for p in (self.patches[self._femur_patch], self.patches[self._tibia_patch])
+        )
+        self._kernel_springs = (
+            self._spring_element,
+            self._spring_local,
+            self._spring_anchor,
+            self._spring_anchor_local,
+            self._spring_k,
+            self._spring_rest,
+        )
+        self._scratch_rot = np.zeros((n, 3, 3))
+        self._scratch_gen = np.zeros((n, 6))
+        self._factor_buffer = np.zeros((2 * n, 6, 6))  # block Cholesky factor (_qs_kernels.block_factor)
+        self._check_block_tridiagonal()
+        self._factor_state = np.zeros(2, dtype=np.int64)
+        self._lambda_buffer = np.zeros(1)
+        self._settings_buffer = np.zeros(7)
+
+    def _check_block_tridiagonal(self) -> None:
+        """The compiled solver factors the system block-tridiagonally (6×6 blocks): links and two-element springs
+        must join chain neighbours only (``sim.model.meniscus_build`` orders the elements so)."""
+        rows, cols = np.nonzero(self.link_stiffness)
+        far_links = np.abs(rows // 6 - cols // 6) > 1
+        pairs = [
+            (int(a), int(b)) for a, b in zip(self.springs.anchor_element, self.springs.element, strict=True) if a >= 0
+        ]
+        far_springs = [pair for pair in pairs if abs(pair[0] - pair[1]) > 1]
+        if far_links.any() or far_springs:
+            raise ValueError(
+                "meniscus links/springs must join chain neighbours (block-tridiagonal system); "
+                f"links beyond neighbours: {int(far_links.sum())}, springs: {far_springs}"
+            )
 
     @property
     def n_elements(self) -> int:
@@ -242,6 +319,8 @@ class QuasiStaticMenisci:
                 slope,
                 point,
                 normal,
+                patch.cell_cache,
+                patch.cell_ids,
             )
             info.append((force, slope, point, normal))
         return gen, blocks, info
@@ -262,18 +341,16 @@ class QuasiStaticMenisci:
             query = pts @ R_tf.T + p_tf if patch.on_femur else pts
             coords = patch.grid.index_coordinates(query)
             pen = np.maximum(penetration(patch.tables, coords), 0.0)
-            inside = np.flatnonzero(pen > 0.0)
-            grad = np.zeros_like(pts)
-            if len(inside):
-                g_in = patch.grid.gradient_at(np.ascontiguousarray(coords[:, inside]))
-                grad[inside] = g_in @ R_tf if patch.on_femur else g_in  # back to tibia axes
             delta = np.maximum.reduceat(pen, patch.starts)
             w = pen
             wsum = np.add.reduceat(w, patch.starts)
             touching = delta > 0.0
             safe = np.where(touching, wsum, 1.0)
             point = np.stack([np.add.reduceat(w * pts[:, i], patch.starts) for i in range(3)], axis=1) / safe[:, None]
-            normal = np.stack([np.add.reduceat(w * grad[:, i], patch.starts) for i in range(3)], axis=1)
+            # normal: the distance gradient at the penetration-weighted centroid (grid axes → tibia axes)
+            centre = point @ R_tf.T + p_tf if patch.on_femur else point
+            grad = patch.grid.gradient_at(patch.grid.index_coordinates(centre))
+            normal = grad @ R_tf if patch.on_femur else grad
             nn = np.linalg.norm(normal, axis=1)
             normal = normal / np.where(nn > 0, nn, 1.0)[:, None]
             zeros = np.zeros(n)
@@ -373,18 +450,49 @@ class QuasiStaticMenisci:
         np.add.at(ab, (self._band + i[upper] - j[upper], j[upper]), block[upper])
 
     def _evaluate(self, u: FloatArray, tibia_in_femur: FloatArray) -> _Evaluation:
-        """Residual (6N,) N / N·m, contact blocks (N, 6, 6), spring stiffness, tensions (M,), per-patch info."""
+        """Residual, contact blocks, spring stiffness, tensions, per-patch info and femur wrench at u (N, 6)."""
         if self.compiled:
-            rot = rotation_matrices(u[:, 3:])
-            gen_c, blocks, info = self._contacts(u, rot, tibia_in_femur)
-            gen_s, jac, tension = self._springs_compiled(u, rot)
-            r = gen_c.ravel() + gen_s.ravel() - banded_matvec(self._kl_banded, self._band, u.ravel())
-            return r, blocks, jac, tension, info
+            return self._evaluate_compiled(u, tibia_in_femur)
         rot = rotation_vectors_to_matrices(u[:, 3:])
         gen_c, blocks, info = self._contacts_numpy(u, rot, tibia_in_femur)
         gen_s, k_s, tension = self._springs(u, rot)
         r = gen_c.ravel() + gen_s.ravel() - self._kl_sparse @ u.ravel()
-        return r, blocks, k_s, tension, info
+        f_force, _, f_pt, f_n = info[self._femur_patch]
+        on = f_force > 0.0  # points and normals are NaN elsewhere
+        fvec = f_n[on] * f_force[on, None]
+        wrench = np.concatenate([fvec.sum(axis=0), cross(f_pt[on], fvec).sum(axis=0)])
+        return _Evaluation(r, blocks, k_s, tension, info, wrench, float(np.max(np.abs(r))))
+
+    def _evaluate_compiled(self, u: FloatArray, tibia_in_femur: FloatArray) -> _Evaluation:
+        """:meth:`_evaluate` in one compiled call (``sim.model._qs_kernels.evaluate``; the parts are
+        :meth:`_contacts` and :meth:`_springs_compiled`, the same kernels)."""
+        n = self.n_elements
+        m = len(self._spring_element)
+        outs = tuple((np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3))) for _ in range(2))
+        jac = _SpringJacobian(tension=np.empty(m), gb=np.empty((m, 6)), ga=np.empty((m, 6)))
+        blocks = np.empty((n, 6, 6))
+        r = np.empty(6 * n)
+        wrench = np.empty(6)
+        worst = evaluate(
+            np.ascontiguousarray(u, dtype=np.float64),
+            self.com_m,
+            np.ascontiguousarray(tibia_in_femur, dtype=np.float64),
+            self._kernel_patches[0],
+            self._kernel_patches[1],
+            self._kernel_springs,
+            self._kl_banded,
+            self._band,
+            self._scratch_rot,
+            self._scratch_gen,
+            blocks,
+            outs[0],
+            outs[1],
+            (jac.tension, jac.gb, jac.ga),
+            r,
+            wrench,
+        )
+        info: list[_PatchInfo] = [outs[0], outs[1]] if self._femur_patch == 0 else [outs[1], outs[0]]
+        return _Evaluation(r, blocks, jac, jac.tension, info, wrench, float(worst))
 
     def _matrix(self, blocks: FloatArray, k_s: _SpringStiffness, n: int) -> FloatArray:
         """The Levenberg–Marquardt matrix J + λ diag J (links, tethers, contact blocks, taut springs), upper banded."""
@@ -418,6 +526,8 @@ class QuasiStaticMenisci:
         ``reuse``: a chord step with the factor of a recent matrix (refactored every ``refactor_every`` reuses);
         only for the in-balance tracking step, where the matrix changes little from one time step to the next.
         """
+        if isinstance(k_s, _SpringJacobian):
+            return self._step_compiled(r, blocks, k_s, n, reuse=reuse)
         if reuse and self._factor is not None and self._factor_age < self.refactor_every:
             self._factor_age += 1
         else:
@@ -435,6 +545,41 @@ class QuasiStaticMenisci:
         shrink = min(1.0, self.max_step_m / max(biggest, 1e-300), self.max_step_rad / max(turn, 1e-300))
         return np.asarray(step * shrink)
 
+    def _step_compiled(
+        self, r: FloatArray, blocks: FloatArray, k_s: _SpringJacobian, n: int, *, reuse: bool
+    ) -> FloatArray:
+        """:meth:`_step` by the compiled kernel (``sim.model._qs_kernels.chord_step``: banded Cholesky of our own,
+        same factor-reuse rule); the factor lives in ``_factor_buffer``."""
+        state = self._factor_state
+        state[0] = 0 if self._factor is None else 1
+        state[1] = self._factor_age
+        step = np.empty((n, 6))
+        ok = chord_step(
+            r,
+            blocks,
+            self._kl_banded,
+            self._band,
+            self._spring_element,
+            self._spring_anchor,
+            self._spring_k,
+            k_s.tension,
+            k_s.gb,
+            k_s.ga,
+            self._lambda,
+            reuse,
+            self.refactor_every,
+            self._factor_buffer,
+            state,
+            self.max_step_m,
+            self.max_step_rad,
+            step,
+        )
+        self._factor = self._factor_buffer if state[0] else None
+        self._factor_age = int(state[1])
+        if not ok:
+            raise np.linalg.LinAlgError("meniscus stiffness not positive definite (banded Cholesky)")
+        return step
+
     def solve(self, *, tibia_in_femur: FloatArray) -> MeniscusState:
         """Static equilibrium of all elements for the tibia pose in the femur frame (4×4, m).
 
@@ -444,52 +589,42 @@ class QuasiStaticMenisci:
         """
         n = self.n_elements
         u = self.u.copy()  # warm start from the last step's equilibrium
-        r, blocks, k_s, tension, info = self._evaluate(u, tibia_in_femur)
-        norm = float(np.linalg.norm(r))
-        residual_now = float(np.max(np.abs(r)))
+        r, blocks, k_s, tension, info, wrench, residual = self._evaluate(u, tibia_in_femur)
         iterations = 0
-        if residual_now <= self.residual_limit_N:
+        if residual <= self.residual_limit_N:
             # In balance to within residual_limit_N: report these forces, and take one damped Newton step towards
             # the next step's equilibrium without paying for a trial evaluation (the bones move little per step).
             step = self._step(r, blocks, k_s, n, reuse=True)
             self.u = u + step
             iterations = 1
         else:
+            norm = float(np.linalg.norm(r))
             limit = self.max_iterations
             while iterations < limit:
                 iterations += 1
                 step = self._step(r, blocks, k_s, n)
                 biggest = float(np.max(np.abs(step[:, :3])))
                 trial = u + step
-                r_t, blocks_t, k_s_t, tension_t, info_t = self._evaluate(trial, tibia_in_femur)
-                norm_t = float(np.linalg.norm(r_t))
+                trial_eval = self._evaluate(trial, tibia_in_femur)
+                norm_t = float(np.linalg.norm(trial_eval.residual))
                 if norm_t <= norm:
-                    u, r, blocks, k_s, tension, info, norm = trial, r_t, blocks_t, k_s_t, tension_t, info_t, norm_t
+                    u, norm = trial, norm_t
+                    r, blocks, k_s, tension, info, wrench, residual = trial_eval
                     self._lambda = max(self._lambda / 4.0, 1e-6)
-                    if biggest < self.tolerance_m or float(np.max(np.abs(r))) <= 0.2 * self.residual_limit_N:
+                    if biggest < self.tolerance_m or residual <= 0.2 * self.residual_limit_N:
                         break
                 else:
                     self._lambda = min(self._lambda * 8.0, 1e6)
-                if (
-                    iterations == limit
-                    and float(np.max(np.abs(r))) > self.residual_limit_N
-                    and limit < self.max_iterations_hard
-                ):
+                if iterations == limit and residual > self.residual_limit_N and limit < self.max_iterations_hard:
                     limit += 1  # out of balance: keep iterating (bounded) rather than carry a large residual on
             self.u = u
-        residual = float(np.max(np.abs(r)))
-        femur = next(i for i, p in enumerate(self.patches) if p.on_femur)
-        tibia = next(i for i, p in enumerate(self.patches) if not p.on_femur)
-        f_force, f_k, f_pt, f_n = info[femur]
-        t_force, _, t_pt, t_n = info[tibia]
-        on = f_force > 0.0  # points and normals are NaN elsewhere
-        fvec = f_n[on] * f_force[on, None]
-        moment = cross(f_pt[on], fvec).sum(axis=0)
+        f_force, f_k, f_pt, f_n = info[self._femur_patch]
+        t_force, _, t_pt, t_n = info[self._tibia_patch]
         return MeniscusState(
             u=u.copy(),
             femur_force_N=f_force,
             tibia_force_N=t_force,
-            femur_wrench_on_tibia_frame=np.concatenate([fvec.sum(axis=0), moment]),
+            femur_wrench_on_tibia_frame=wrench,
             femur_stiffness_N_per_m=f_k,
             femur_points_tibia_m=f_pt,
             femur_normals_tibia=f_n,
@@ -498,6 +633,67 @@ class QuasiStaticMenisci:
             spring_force_N=tension,
             iterations=iterations,
             residual_N=residual,
+        )
+
+    def tracking_tables(self) -> tuple[object, ...]:
+        """What the compiled tracking step (``sim.model._forcefield_kernels.menisci_forces``) reads and updates, in
+        its order: the solver's own arrays (u is passed separately) and its current settings."""
+        state = self._factor_state
+        state[0] = 0 if self._factor is None else 1
+        state[1] = self._factor_age
+        self._lambda_buffer[0] = self._lambda
+        settings = self._settings_buffer
+        settings[0] = self.residual_limit_N
+        settings[1] = self.max_iterations
+        settings[2] = self.max_iterations_hard
+        settings[3] = self.tolerance_m
+        settings[4] = self.max_step_m
+        settings[5] = self.max_step_rad
+        settings[6] = self.refactor_every
+        return (
+            self.com_m,
+            self._kernel_patches[0],
+            self._kernel_patches[1],
+            self._kernel_springs,
+            self._kl_banded,
+            self._band,
+            self._lambda_buffer,
+            settings,
+            self._factor_buffer,
+            state,
+        )
+
+    def after_tracking(self) -> None:
+        """Take over the factor state a compiled tracking step left in the arrays of :meth:`tracking_tables`."""
+        self._factor = self._factor_buffer if self._factor_state[0] else None
+        self._factor_age = int(self._factor_state[1])
+        self._lambda = float(self._lambda_buffer[0])
+
+    def tracked_state(
+        self,
+        *,
+        u: FloatArray,
+        femur: _PatchInfo,
+        tibia: _PatchInfo,
+        tension: FloatArray,
+        femur_wrench: FloatArray,
+        residual_N: float,
+        iterations: int,
+    ) -> MeniscusState:
+        """The :class:`MeniscusState` of a compiled tracking step from its output arrays (copied)."""
+        return MeniscusState(
+            u=u.copy(),
+            femur_force_N=femur[0].copy(),
+            tibia_force_N=tibia[0].copy(),
+            femur_wrench_on_tibia_frame=femur_wrench.copy(),
+            femur_stiffness_N_per_m=femur[1].copy(),
+            femur_points_tibia_m=femur[2].copy(),
+            femur_normals_tibia=femur[3].copy(),
+            tibia_points_tibia_m=tibia[2].copy(),
+            tibia_normals_tibia=tibia[3].copy(),
+            spring_force_N=tension.copy(),
+            iterations=iterations,
+            residual_N=residual_N,
         )
 
     def element_poses(self, *, state: MeniscusState) -> tuple[FloatArray, FloatArray]:

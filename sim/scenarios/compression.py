@@ -29,7 +29,6 @@ from sim.scenarios.base import CancelledFn, ProgressFn, Scenario, never_cancelle
 from sim.scenarios.plots import plot_compression
 from sim.scenarios.sampling import KneeSampler
 from sim.simulate import SolverStats, run_steps
-from sim.vectors import cross
 
 FloatArray = NDArray[np.float64]
 
@@ -208,13 +207,20 @@ def _run_variant(
     sampler = KneeSampler(knee=knee, capacity=n_ramp // every + 2)
     load_now = [0.0]
 
+    lx, ly, lz = (float(v) for v in load_point_local)
+
     def apply_load(_: int) -> None:
-        # Axial compressive load along the tibia's long axis (+z of the tibia frame), at the load point.
-        xmat = d.xmat[tibia].reshape(3, 3)
-        point = d.xpos[tibia] + xmat @ load_point_local
-        force = xmat[:, 2] * load_now[0]
-        field_.external_xfrc[tibia, :3] = force
-        field_.external_xfrc[tibia, 3:] = cross(point - d.xipos[tibia], force)
+        # Axial compressive load along the tibia's long axis (+z of the tibia frame), at the load point; torque
+        # about the tibia's COM. Plain floats: this runs every step, where a dozen small NumPy calls cost ~15 µs.
+        r = d.xmat[tibia].tolist()
+        p = d.xpos[tibia].tolist()
+        c = d.xipos[tibia].tolist()
+        load = load_now[0]
+        fx, fy, fz = r[2] * load, r[5] * load, r[8] * load
+        ax = p[0] + r[0] * lx + r[1] * ly + r[2] * lz - c[0]
+        ay = p[1] + r[3] * lx + r[4] * ly + r[5] * lz - c[1]
+        az = p[2] + r[6] * lx + r[7] * ly + r[8] * lz - c[2]
+        field_.external_xfrc[tibia] = (fx, fy, fz, ay * fz - az * fy, az * fx - ax * fz, ax * fy - ay * fx)
 
     def point_of_load() -> FloatArray:
         return np.asarray(d.xpos[tibia] + d.xmat[tibia].reshape(3, 3) @ load_point_local)

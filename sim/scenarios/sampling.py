@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from sim.model.assembly import AssembledKnee
 from sim.record import RecordingContent
+from sim.vectors import cross
 
 FloatArray = NDArray[np.float64]
 COLOURS = {
@@ -20,6 +21,27 @@ COLOURS = {
 }
 
 
+SIDES: tuple[str, str] = ("medial", "lateral")
+
+
+def element_quaternions(*, tibia_quat: FloatArray, phi: FloatArray) -> FloatArray:
+    """World orientations (N, 4) [w, x, y, z] (w ≥ 0) of elements rotated by rotation vectors phi (N, 3) rad in the
+    frame of a tibia at unit quaternion ``tibia_quat`` (4,): q_tibia ⊗ q(φ), one vectorised Hamilton product."""
+    theta = np.sqrt(np.einsum("ij,ij->i", phi, phi))
+    half = 0.5 * theta
+    # sin(θ/2)/θ → 1/2 as θ → 0
+    scale = np.where(theta > 1e-12, np.sin(half) / np.where(theta > 1e-12, theta, 1.0), 0.5)
+    w2 = np.cos(half)
+    v2 = phi * scale[:, None]
+    w1 = float(tibia_quat[0])
+    v1 = np.asarray(tibia_quat[1:], dtype=np.float64)
+    out = np.empty((len(phi), 4))
+    out[:, 0] = w1 * w2 - v2 @ v1
+    out[:, 1:] = w1 * v2 + w2[:, None] * v1 + cross(v1, v2)
+    out *= np.where(out[:, :1] < 0.0, -1.0, 1.0)
+    return out
+
+
 class KneeSampler:
     """Collects poses, contact, ligament and spring forces each time :meth:`sample` is called."""
 
@@ -27,7 +49,7 @@ class KneeSampler:
         self.knee = knee
         self.capacity = capacity
         self.count = 0
-        self.times_s = np.zeros(0)
+        self._time_offset_s: FloatArray | float = 0.0
         self._data: dict[str, list[Any]] = {}
         k = knee.knee
         self.qs = knee.menisci_qs.system if knee.menisci_qs is not None else None
@@ -46,76 +68,150 @@ class KneeSampler:
         self._patch_kind = [p.kind for p in k.patches]
         self._patch_side = [p.side for p in k.patches]
         self._patch_el = [p.element for p in k.patches]
+        # Index tables, so that a sample is a few array copies (it runs at the record rate inside the step loop).
+        kinds = np.array(self._patch_kind)
+        self._tf_medial = np.flatnonzero(kinds == "tf_medial")
+        self._tf_lateral = np.flatnonzero(kinds == "tf_lateral")
+        self._pf = np.flatnonzero(kinds == "pf")
+        self._chain = {
+            side: np.array([e.chain_index for e in k.elements[side]], dtype=np.int64) for side in ("medial", "lateral")
+        }
+        self._element_patches: dict[str, list[tuple[int, int, bool]]] = {side: [] for side in SIDES}
+        for i, (kind, side, el) in enumerate(zip(self._patch_kind, self._patch_side, self._patch_el, strict=True)):
+            if side in self._element_patches and el is not None:
+                self._element_patches[side].append((i, el, kind == "meniscus_femur"))
+        self._horn_index = np.zeros(0, dtype=np.int64)
+        self._transverse_index: int | None = None
+        if self.qs is not None:
+            index = {n: i for i, n in enumerate(self.qs.springs.names)}
+            self._horn_index = np.array([index[n] for n in self.names["horn_N"]], dtype=np.int64)
+            self._transverse_index = index.get("transverse_ligament")
 
     def _put(self, name: str, value: Any) -> None:
         self._data.setdefault(name, []).append(value)
 
     def sample(self, *, data: mujoco.MjData, extra: dict[str, Any]) -> None:
-        """Record the current state (call after a step, so the force field's snapshot belongs to it)."""
+        """Record the current state (call after a step, so the force field's snapshot belongs to it).
+
+        Runs at the record rate inside the step loop, where each small NumPy call costs microseconds: a sample
+        keeps references to the snapshot's own arrays and a few copies; what derives from them (element poses,
+        force sums, arrows) is computed for all samples at once by :meth:`array`.
+        """
         k = self.knee.knee
         m = k.model
         snap = self.knee.forces.last
-        self._put("time", float(data.time))
-        self._put("xpos", data.xpos[self._bodies].copy())
-        self._put("xquat", data.xquat[self._bodies].copy())
-        self._put("ligament_N", snap.ligament_tension_N.copy())
+        put = self._put
+        put("time", float(data.time))
+        put("xpos", data.xpos[self._bodies])  # fancy indexing copies
+        put("xquat", data.xquat[self._bodies])
+        put("ligament_N", snap.ligament_tension_N)  # the snapshot's own arrays from here on
         qs_state = snap.menisci
         if self.qs is not None and qs_state is not None:
-            tension = dict(zip(self.qs.springs.names, qs_state.spring_force_N.tolist(), strict=True))
-            self._put("horn_N", np.array([tension[n] for n in self.names["horn_N"]]))
-            if "transverse_ligament" in tension:
-                self._put("transverse_ligament_N", tension["transverse_ligament"])
-            R_t = data.xmat[k.tibia_body].reshape(3, 3)
-            pos, rot = self.qs.element_poses(state=qs_state)
-            world_pos = pos @ R_t.T + data.xpos[k.tibia_body]
-            world_rot = np.einsum("ij,njk->nik", R_t, rot)
-            quat = np.zeros((len(pos), 4))
-            for i in range(len(pos)):
-                mujoco.mju_mat2Quat(quat[i], world_rot[i].ravel())
-            self._put("meniscus_residual_N", qs_state.residual_N)
-            self._put("element_pos", world_pos)
-            self._put("element_quat", quat)
+            put("_spring_force", qs_state.spring_force_N)
+            put("meniscus_residual_N", qs_state.residual_N)
+            put("_element_u", qs_state.u)
+            put("_femur_force", qs_state.femur_force_N)
+            put("_tibia_force", qs_state.tibia_force_N)
         elif len(self._spring_ids):
             stretch = data.ten_length[self._spring_ids] - self._spring_l0
-            self._put("horn_N", np.maximum(self._spring_k * stretch, 0.0))
+            put("horn_N", np.maximum(self._spring_k * stretch, 0.0))
         else:
-            self._put("horn_N", np.zeros(0))
+            put("horn_N", np.zeros(0))
         if k.transverse_tendon is not None and self.qs is None:
             t = k.transverse_tendon
-            self._put(
+            put(
                 "transverse_ligament_N",
                 max(0.0, float(m.tendon_stiffness[t] * (data.ten_length[t] - m.tendon_lengthspring[t, 1]))),
             )
         c = snap.contact
-        forces = c.force_N if c is not None else np.zeros(len(self._patch_kind))
-        kinds = np.array(self._patch_kind)
-        self._put("tf_medial_N", float(forces[kinds == "tf_medial"].sum()))
-        self._put("tf_lateral_N", float(forces[kinds == "tf_lateral"].sum()))
-        self._put("pf_N", float(forces[kinds == "pf"].sum()))
-        for side in ("medial", "lateral"):
-            n = len(k.elements[side])
-            fem = np.zeros(n)
-            tib = np.zeros(n)
-            if self.qs is not None and qs_state is not None:
-                chain = [e.chain_index for e in k.elements[side]]
-                fem[:] = qs_state.femur_force_N[chain]
-                tib[:] = qs_state.tibia_force_N[chain]
-            for i, (kind, s, el) in enumerate(zip(self._patch_kind, self._patch_side, self._patch_el, strict=True)):
-                if s == side and el is not None:
-                    (fem if kind == "meniscus_femur" else tib)[el] = forces[i]
-            self._put(f"{side}_element_femur_N", fem)
-            self._put(f"{side}_element_tibia_N", tib)
         if c is not None:
-            self._put("contact_point_m", np.nan_to_num(c.point_m))
-            self._put("contact_force_vec_N", np.nan_to_num(c.normal * c.force_N[:, None]))
+            put("_contact_force", c.force_N)
+            put("_contact_point", c.point_m)
+            put("_contact_normal", c.normal)
+        else:
+            put("_contact_force", np.zeros(len(self._patch_kind)))
         for key, value in extra.items():
-            self._put(key, value)
+            put(key, value)
         self.count += 1
-        self.times_s = np.asarray(self._data["time"])
+
+    @property
+    def times_s(self) -> FloatArray:
+        """(T,) sample times, s (shifted by whatever was subtracted from this property)."""
+        raw = np.asarray(self._data.get("time", []), dtype=np.float64)
+        return raw - self._time_offset_s
+
+    @times_s.setter
+    def times_s(self, value: FloatArray) -> None:
+        raw = np.asarray(self._data.get("time", []), dtype=np.float64)
+        self._time_offset_s = raw - np.asarray(value, dtype=np.float64)
+
+    def _stack(self, name: str) -> FloatArray:
+        return np.asarray(self._data[name], dtype=np.float64)
+
+    def _derivations(self) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "tf_medial_N": lambda: self._stack("_contact_force")[:, self._tf_medial].sum(axis=1),
+            "tf_lateral_N": lambda: self._stack("_contact_force")[:, self._tf_lateral].sum(axis=1),
+            "pf_N": lambda: self._stack("_contact_force")[:, self._pf].sum(axis=1),
+        }
+        for side in SIDES:
+            d[f"{side}_element_femur_N"] = lambda side=side: self._element_forces(side, femur=True)
+            d[f"{side}_element_tibia_N"] = lambda side=side: self._element_forces(side, femur=False)
+        if "_contact_point" in self._data:
+            d["contact_point_m"] = lambda: np.nan_to_num(self._stack("_contact_point"))
+            d["contact_force_vec_N"] = lambda: np.nan_to_num(
+                self._stack("_contact_normal") * self._stack("_contact_force")[:, :, None]
+            )
+        if "_element_u" in self._data:
+            d["element_pos"] = self._element_positions
+            d["element_quat"] = self._element_quaternions
+        if "_spring_force" in self._data:
+            d["horn_N"] = lambda: self._stack("_spring_force")[:, self._horn_index]
+            if self._transverse_index is not None:
+                d["transverse_ligament_N"] = lambda: self._stack("_spring_force")[:, self._transverse_index]
+        return d
+
+    def _element_forces(self, side: str, *, femur: bool) -> FloatArray:
+        """(T, n) contact force on each element of ``side`` from the femur or the tibia, N."""
+        n_t = self.count
+        key = "_femur_force" if femur else "_tibia_force"
+        chain = self._chain[side]
+        out = self._stack(key)[:, chain] if key in self._data else np.zeros((n_t, len(chain)))
+        contact = self._stack("_contact_force")
+        for i, el, on_femur in self._element_patches[side]:
+            if on_femur == femur:
+                out[:, el] = contact[:, i]
+        return out
+
+    def _tibia_rows(self) -> tuple[FloatArray, FloatArray]:
+        """(T, 3) tibia positions and (T, 4) orientations of the samples."""
+        j = self._bodies.index(self.knee.knee.tibia_body)
+        return self._stack("xpos")[:, j], self._stack("xquat")[:, j]
+
+    def _element_positions(self) -> FloatArray:
+        """(T, N, 3) quasi-static element COMs in the world, m."""
+        assert self.qs is not None
+        pos, quat = self._tibia_rows()
+        local = self.qs.com_m[None] + self._stack("_element_u")[:, :, :3]
+        w, v = quat[:, None, :1], quat[:, None, 1:]
+        # rotate by unit quaternion (w, v): x + 2w (v × x) + 2 v × (v × x)
+        t = 2.0 * cross(np.broadcast_to(v, local.shape), local)
+        return np.asarray(local + w * t + cross(np.broadcast_to(v, t.shape), t) + pos[:, None, :])
+
+    def _element_quaternions(self) -> FloatArray:
+        """(T, N, 4) quasi-static element orientations in the world (w ≥ 0)."""
+        _, quat = self._tibia_rows()
+        u = self._stack("_element_u")
+        return np.stack([element_quaternions(tibia_quat=q, phi=ui[:, 3:]) for q, ui in zip(quat, u, strict=True)])
 
     def array(self, name: str) -> FloatArray:
         """Stacked samples of ``name``: (T,) or (T, …)."""
-        return np.asarray(self._data[name], dtype=np.float64)
+        if name in self._data:
+            return self._stack(name)
+        derivations = self._derivations()
+        if name in derivations:
+            return np.asarray(derivations[name](), dtype=np.float64)
+        raise KeyError(name)
 
     def fill_recording(self, *, content: RecordingContent) -> None:
         """Meshes, poses, force arrows and scalar plots of this run."""
@@ -126,7 +222,7 @@ class KneeSampler:
         xquat = self.array("xquat")
         for j, b in enumerate(self._bodies):
             content.poses[names[b]] = (xpos[:, j], xquat[:, j])
-        if "element_pos" in self._data:
+        if "_element_u" in self._data:
             epos = self.array("element_pos")
             equat = self.array("element_quat")
             for side in ("medial", "lateral"):
@@ -143,7 +239,7 @@ class KneeSampler:
                 local = mesh.copy()
                 local.apply_translation(-info.com_tibia_m)
                 content.meshes[info.name] = (local, COLOURS[f"meniscus_{side}"])
-        if "contact_point_m" in self._data:
+        if "_contact_point" in self._data:
             content.arrows["forces/contact"] = (self.array("contact_point_m"), self.array("contact_force_vec_N"))
         content.scalars["contact/tf_medial_N"] = self.array("tf_medial_N")
         content.scalars["contact/tf_lateral_N"] = self.array("tf_lateral_N")

@@ -1,0 +1,195 @@
+"""The fused compiled callback (sim.model._forcefield_kernels) against the kernel-by-kernel callback, the block
+Cholesky of the meniscus system against a dense solve, and the numba cache guard."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import pytest
+
+from schemas import KneeModelSpec
+from sim.geometry.parts import KneeGeometry
+from sim.kernel_cache import refresh_if_sources_changed
+from sim.model._qs_kernels import assemble_banded, block_factor, block_solve
+from sim.model.assembly import AssembledKnee, assemble_knee
+from sim.model.knee import TIBIA_DOFS
+from sim.scenarios.sampling import element_quaternions
+
+
+def _knee(spec: KneeModelSpec, geometry: KneeGeometry, *, menisci: bool = True) -> AssembledKnee:
+    return assemble_knee(
+        spec=spec,
+        menisci=menisci,
+        geometry=geometry,
+        tibia_dofs=[d for d in TIBIA_DOFS if d != "flexion"],
+        gravity=False,
+    )
+
+
+def _run(knee: AssembledKnee, *, fused: bool, kick_at: int | None) -> dict[str, Any]:
+    """150 steps under a 500 N axial load ramped on over 0.1 s; at ``kick_at`` the meniscus elements are displaced
+    by up to ~0.3 mm, which puts them out of balance (the iterating branch of the solve)."""
+    forces = knee.forces
+    forces.fused = fused
+    m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
+    out: dict[str, list[Any]] = {"qpos": [], "tf": [], "lig": [], "femur": [], "iterations": [], "residual": []}
+    kick = np.random.default_rng(7).normal(scale=1e-4, size=(61, 6)) * np.r_[np.ones(3), np.full(3, 0.02)]
+    with forces.installed():
+        mujoco.mj_forward(m, d)
+        for step in range(150):
+            forces.external_xfrc[knee.knee.tibia_body, 2] = 500.0 * min(1.0, step / 100)
+            if step == kick_at and forces.menisci is not None:
+                forces.menisci.u = forces.menisci.u + kick[: forces.menisci.n_elements]
+            mujoco.mj_step(m, d)
+            snap = forces.last
+            assert snap.contact is not None
+            out["qpos"].append(d.qpos.copy())
+            out["tf"].append(snap.contact.force_N.copy())
+            out["lig"].append(snap.ligament_tension_N.copy())
+            if snap.menisci is not None:
+                out["femur"].append(snap.menisci.femur_force_N.copy())
+                out["iterations"].append(snap.menisci.iterations)
+                out["residual"].append(snap.menisci.residual_N)
+    return {key: np.array(value) for key, value in out.items()}
+
+
+def test_fused_callback_follows_the_kernel_by_kernel_callback(
+    default_spec: KneeModelSpec, parametric_geometry: KneeGeometry
+) -> None:
+    """Same knee, same loads: the one-call compiled callback and the Python-orchestrated compiled callback give the
+    same motion, contact, ligament and meniscus forces, including a step where the menisci are knocked out of
+    balance and the (compiled vs Python) Levenberg–Marquardt iteration runs."""
+    runs = [_run(_knee(default_spec, parametric_geometry), fused=fused, kick_at=120) for fused in (True, False)]
+    fast, slow = runs
+    assert fast["iterations"][120] > 1  # the kicked step took the iterating path
+    assert slow["tf"][-1].max() > 50.0 and slow["femur"][-1].max() > 0.0  # cartilage and menisci carry load
+    np.testing.assert_array_equal(fast["iterations"], slow["iterations"])
+    np.testing.assert_allclose(fast["qpos"], slow["qpos"], rtol=0, atol=1e-10)  # m / rad
+    np.testing.assert_allclose(fast["tf"], slow["tf"], rtol=0, atol=1e-7 * slow["tf"].max())
+    np.testing.assert_allclose(fast["lig"], slow["lig"], rtol=0, atol=1e-7 * max(slow["lig"].max(), 1.0))
+    # Element forces follow δ^3.37 at sub-millimetre δ: round-off of the two iterations (norms and sums taken in
+    # another order) shows at ~1e-6 of the largest element force after the kick, far below the 0.25 N balance.
+    np.testing.assert_allclose(fast["femur"], slow["femur"], rtol=0, atol=1e-5 * slow["femur"].max())
+    np.testing.assert_allclose(fast["residual"], slow["residual"], rtol=0, atol=1e-5)
+
+
+def test_fused_callback_without_menisci(default_spec: KneeModelSpec, parametric_geometry: KneeGeometry) -> None:
+    """The knee without menisci: the fused path (ligaments, cartilage, stabiliser) equals the kernel-by-kernel one."""
+    fast, slow = (
+        _run(_knee(default_spec, parametric_geometry, menisci=False), fused=fused, kick_at=None)
+        for fused in (True, False)
+    )
+    np.testing.assert_allclose(fast["qpos"], slow["qpos"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(fast["tf"], slow["tf"], rtol=0, atol=1e-9 * slow["tf"].max())
+
+
+def test_block_cholesky_solves_the_assembled_meniscus_system(
+    default_spec: KneeModelSpec, parametric_geometry: KneeGeometry
+) -> None:
+    """The loaded knee's Levenberg–Marquardt matrix (links, tethers, contact blocks, taut springs): the block
+    factor's solve equals a dense solve of the same matrix (K⁻¹F), and a matrix that is not positive definite
+    is refused."""
+    knee = _knee(default_spec, parametric_geometry)
+    qs = knee.forces.menisci
+    assert qs is not None
+    m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
+    knee.forces.external_xfrc[knee.knee.tibia_body, 2] = 600.0
+    with knee.forces.installed():
+        for _ in range(200):
+            mujoco.mj_step(m, d)
+    pose = knee.forces._qs_scratch[7]
+    ev = qs._evaluate(qs.u, pose)
+    jac = ev.springs
+    ab = assemble_banded(
+        qs._kl_banded, qs._band, ev.blocks, qs._spring_element, qs._spring_anchor, qs._spring_k,
+        jac.tension, jac.gb, jac.ga, 1e-3,
+    )  # fmt: skip
+    n = ab.shape[1]
+    dense = np.zeros((n, n))
+    for off in range(qs._band + 1):
+        idx = np.arange(off, n)
+        dense[idx - off, idx] = ab[qs._band - off, off:]
+        dense[idx, idx - off] = ab[qs._band - off, off:]
+    assert np.any(ev.blocks != 0.0) and np.any(jac.tension > 0.0)
+    factor = np.zeros((2 * qs.n_elements, 6, 6))
+    assert block_factor(ab, qs._band, factor)
+    rhs = np.random.default_rng(3).normal(size=n)
+    x = np.empty(n)
+    block_solve(factor, rhs, x)
+    expected = np.linalg.solve(dense, rhs)
+    np.testing.assert_allclose(x, expected, rtol=0, atol=1e-10 * np.abs(expected).max())
+    bad = ab.copy()
+    bad[qs._band, 6 * 30 + 2] = -1.0  # a negative diagonal entry
+    assert not block_factor(bad, qs._band, factor)
+
+
+def test_element_quaternions_equal_mujoco_rotation_composition() -> None:
+    """Vectorised q_tibia ⊗ q(φ) equals MuJoCo's matrix → quaternion of R_tibia R(φ) (sign fixed w ≥ 0)."""
+    from sim.model.meniscus_qs import rotation_vectors_to_matrices
+
+    rng = np.random.default_rng(1)
+    phi = rng.normal(scale=0.3, size=(20, 3))
+    phi[0] = 0.0
+    q_tibia = rng.normal(size=4)
+    q_tibia /= np.linalg.norm(q_tibia)
+    r_tibia = np.zeros(9)
+    mujoco.mju_quat2Mat(r_tibia, q_tibia)
+    expected = np.zeros((20, 4))
+    for i, rot in enumerate(rotation_vectors_to_matrices(phi)):
+        mujoco.mju_mat2Quat(expected[i], (r_tibia.reshape(3, 3) @ rot).ravel())
+    expected *= np.where(expected[:, :1] < 0.0, -1.0, 1.0)
+    np.testing.assert_allclose(element_quaternions(tibia_quat=q_tibia, phi=phi), expected, rtol=0, atol=1e-14)
+
+
+class _FakeCache:
+    def __init__(self, path: Path) -> None:
+        self.cache_path = str(path)
+        self.flushes = 0
+
+    def flush(self) -> None:
+        self.flushes += 1
+
+
+class _FakeKernel:
+    __name__ = "kernel"
+
+    def __init__(self, path: Path) -> None:
+        self._cache = _FakeCache(path)
+
+
+def test_kernel_cache_is_flushed_when_a_dependency_changes(tmp_path: Path) -> None:
+    """Numba keys a cache on the kernel's own file only: the guard flushes when any listed source changes."""
+    source = tmp_path / "dep.py"
+    source.write_text("x = 1\n")
+    kernel = _FakeKernel(tmp_path / "cache")
+    assert refresh_if_sources_changed(kernels=[kernel], sources=[source], name="t")  # no stamp yet
+    assert not refresh_if_sources_changed(kernels=[kernel], sources=[source], name="t")
+    source.write_text("x = 2\n")
+    assert refresh_if_sources_changed(kernels=[kernel], sources=[source], name="t")
+    assert kernel._cache.flushes == 2
+
+
+@pytest.mark.parametrize("name", ["tf_medial_N", "medial_element_femur_N", "element_pos", "horn_N"])
+def test_sampler_derived_series_have_one_row_per_sample(
+    default_spec: KneeModelSpec, parametric_geometry: KneeGeometry, name: str
+) -> None:
+    """The sampler keeps raw snapshots and derives series on request: one row per sample, finite."""
+    from sim.scenarios.sampling import KneeSampler
+
+    knee = _knee(default_spec, parametric_geometry)
+    sampler = KneeSampler(knee=knee, capacity=10)
+    m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
+    knee.forces.external_xfrc[knee.knee.tibia_body, 2] = 300.0
+    with knee.forces.installed():
+        for _ in range(3):
+            for _ in range(20):
+                mujoco.mj_step(m, d)
+            sampler.sample(data=d, extra={})
+    series = sampler.array(name)
+    assert series.shape[0] == 3 and np.isfinite(series).all()
+    if name == "element_pos":  # element COMs in the world: within a few cm of the tibia origin
+        tibia = d.xpos[knee.knee.tibia_body]
+        assert np.linalg.norm(series[-1] - tibia, axis=1).max() < 0.06
