@@ -1,9 +1,10 @@
 """Compile (and cache on disk) the numba kernels ahead of the first job: ``python -m sim.warmup``.
 
-The first call of each kernel compiles it (~10 s in all on this machine, *measured*); with ``cache=True`` later
-processes load the machine code in ~0.5 s. Images and CI run this once after installing, so no job pays for
-compilation. It runs 20 ms of the compression case on the built-in parametric knee with menisci, so the kernels
-are compiled for exactly the argument types the simulations use. Set ``NUMBA_CACHE_DIR`` to put the cache
+The first call of each kernel compiles it (~80 s in all on this machine, *measured*: the fused force callback is
+one large function); with ``cache=True`` later processes load the machine code in ~2–3 s. Images and CI run this
+once after installing, so no job pays for compilation. It runs 20 ms of the compression case on the built-in
+parametric knee with and without menisci, so the kernels are compiled for exactly the argument types the
+simulations use. Set ``NUMBA_CACHE_DIR`` to put the cache
 somewhere writable when the package directory is not.
 """
 
@@ -13,12 +14,12 @@ import time
 
 
 def warm_up() -> float:
-    """Run a 20 ms compression with menisci (compiling every kernel it uses); returns the wall time in s."""
+    """Run a 20 ms compression with and without menisci (compiling every kernel it uses); returns the wall time, s."""
     from schemas import CompressionSpec, KneeModelSpec
     from sim.scenarios.compression import run
 
     start = time.perf_counter()
-    run(KneeModelSpec(), CompressionSpec(ramp_time_s=0.02, settle_time_s=0.0, menisci="on", record_rate_hz=50.0))
+    run(KneeModelSpec(), CompressionSpec(ramp_time_s=0.02, settle_time_s=0.0, menisci="both", record_rate_hz=50.0))
     return time.perf_counter() - start
 
 
