@@ -58,48 +58,6 @@ def _penetration(
 
 
 @njit(cache=True, inline="always")
-def _cached_penetration(
-    cells: np.ndarray,
-    base: float,
-    strides: np.ndarray,
-    upper: np.ndarray,
-    u0: float,
-    u1: float,
-    u2: float,
-    cache: np.ndarray,
-    ids: np.ndarray,
-    s: int,
-) -> float:
-    """:func:`_penetration` of sample s through its own copy of its cell's coefficients (identical result).
-
-    ``cache`` (S, 8) and ``ids`` (S,) hold, per sample, the coefficients and row of the cell it last fell in
-    (row −1: none yet). Samples move micrometres per step against millimetre cells, so the per-step lookups read
-    these two arrays in sample order (streamed, prefetched) instead of gathering rows scattered over a table of
-    tens of MB; a sample that entered another cell refreshes its copy.
-    """
-    c0 = math.floor(u0)
-    c1 = math.floor(u1)
-    c2 = math.floor(u2)
-    fx = u0 - c0
-    fy = u1 - c1
-    fz = u2 - c2
-    row = int(
-        base
-        + strides[0] * _clip_cell(c0, upper[0])
-        + strides[1] * _clip_cell(c1, upper[1])
-        + strides[2] * _clip_cell(c2, upper[2])
-    )
-    if ids[s] != row:
-        ids[s] = row
-        for i in range(8):
-            cache[s, i] = cells[row, i]
-    c = cache[s]
-    low = c[0] + c[3] * fz + (c[2] + c[6] * fz) * fy
-    high = (c[1] + c[5] * fz + (c[4] + c[7] * fz) * fy) * fx
-    return low + high
-
-
-@njit(cache=True, inline="always")
 def _gradient(
     nodes: np.ndarray,
     base: int,
@@ -167,12 +125,9 @@ def _patch_sums(
     only_candidates: bool,
     sums: np.ndarray,
     delta: np.ndarray,
-    cache: np.ndarray,
-    ids: np.ndarray,
 ) -> int:
     """Σw, Σw·u and max w of patch p over its samples (only the flagged ones if ``only_candidates``), written to
-    ``sums[:, p]`` and ``delta[p]``; returns the number of samples looked up. cache (S, 8), ids (S,): the
-    samples' cell copies (:func:`_cached_penetration`)."""
+    ``sums[:, p]`` and ``delta[p]``; returns the number of samples looked up."""
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
@@ -184,7 +139,7 @@ def _patch_sums(
             continue
         looked_up += 1
         u0, u1, u2 = _grid_index(a, points, s)
-        w = _cached_penetration(cells, cell_base[p], cell_strides[p], cell_upper[p], u0, u1, u2, cache, ids, s)
+        w = _penetration(cells, cell_base[p], cell_strides[p], cell_upper[p], u0, u1, u2)
         if w > 0.0:
             s0 += w
             s1 += w * u0
@@ -211,8 +166,6 @@ def lumped_sums(
     cell_upper: np.ndarray,
     sums: np.ndarray,
     delta: np.ndarray,
-    cache: np.ndarray,
-    ids: np.ndarray,
 ) -> None:
     """Per patch p: Σw, Σw·u (u the shifted index) into ``sums`` (4, P) and δ = max w into ``delta`` (P,).
 
@@ -222,14 +175,12 @@ def lumped_sums(
         patch_start: (P + 1,) first sample of each patch, and S.
         cells: (rows, 8) combined cell-coefficient table of all grids.
         cell_base: (P,) first row of each patch's grid; cell_strides (P, 3); cell_upper (P, 3) = grid shape.
-        cache (S, 8), ids (S,): per-sample cell copies, updated (:func:`_cached_penetration`).
     """
     no_flags = np.zeros(0, dtype=np.bool_)
     for p in range(affine.shape[0]):
         _patch_sums(
-            p, affine[p], points, patch_start, cells, cell_base, cell_strides, cell_upper, no_flags, False, sums,
-            delta, cache, ids,
-        )  # fmt: skip
+            p, affine[p], points, patch_start, cells, cell_base, cell_strides, cell_upper, no_flags, False, sums, delta
+        )
 
 
 @njit(cache=True)
@@ -251,8 +202,6 @@ def lumped_sums_culled(
     candidate: np.ndarray,
     sums: np.ndarray,
     delta: np.ndarray,
-    cache: np.ndarray,
-    ids: np.ndarray,
 ) -> int:
     """:func:`lumped_sums` looking up only candidate samples (``ContactModel``'s culling, compiled).
 
@@ -297,9 +246,8 @@ def lumped_sums_culled(
                 node += int(n1) * node_strides[p, 1] + int(n2) * node_strides[p, 2]
                 candidate[s] = clearance[node] < near_cells[p]
         looked_up += _patch_sums(
-            p, a, points, patch_start, cells, cell_base, cell_strides, cell_upper, candidate, not refresh, sums,
-            delta, cache, ids,
-        )  # fmt: skip
+            p, a, points, patch_start, cells, cell_base, cell_strides, cell_upper, candidate, not refresh, sums, delta
+        )
     return looked_up
 
 
@@ -326,8 +274,6 @@ def element_contacts(
     slope: np.ndarray,
     point: np.ndarray,
     normal: np.ndarray,
-    cache: np.ndarray,
-    ids: np.ndarray,
 ) -> None:
     """Lumped contact of every meniscus element against one grid (``QuasiStaticMenisci._contacts``, one patch).
 
@@ -348,8 +294,7 @@ def element_contacts(
             (gradient_nodes node-major (n, 3): ``GridTables.gradient_rows``).
         stiffness: k in N/m^e; exponent: e.
         gen (N, 6), blocks (N, 6, 6): accumulated into. force, slope (N,), point, normal (N, 3): written
-        (NaN point/normal out of contact). cache (S, 8), ids (S,): per-sample cell copies, updated
-        (:func:`_cached_penetration`).
+        (NaN point/normal out of contact).
     """
     n = u.shape[0]
     upper = shape.astype(np.float64)
@@ -381,7 +326,7 @@ def element_contacts(
             g0 = m00 * lx + m01 * ly + m02 * lz + m03
             g1 = m10 * lx + m11 * ly + m12 * lz + m13
             g2 = m20 * lx + m21 * ly + m22 * lz + m23
-            w = max(_cached_penetration(cells, 0.0, cell_strides, upper, g0, g1, g2, cache, ids, s), 0.0)
+            w = max(_penetration(cells, 0.0, cell_strides, upper, g0, g1, g2), 0.0)
             wsum += w
             q0 += w * g0
             q1 += w * g1

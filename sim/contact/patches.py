@@ -410,8 +410,6 @@ class ContactModel:
         self._body_a_i64 = self._body_a.astype(np.int64)
         self._body_b_i64 = self._body_b.astype(np.int64)
         self._compiled_out = np.empty((npatch, 14))
-        self._cell_cache = np.zeros((self._sample_count, 8))  # per-sample cell copies (sim.contact._kernels)
-        self._cell_ids = np.full(self._sample_count, -1, dtype=np.int64)
         self._affine_out = np.empty((npatch, 3, 4))
         self._index_shift = np.ascontiguousarray(self._index_shift)
 
@@ -556,8 +554,6 @@ class ContactModel:
                 self._candidate,
                 self._sums,
                 self._delta,
-                self._cell_cache,
-                self._cell_ids,
             )
             return self._sums.copy(), self._delta.copy()
         if self._compiled:
@@ -572,8 +568,6 @@ class ContactModel:
                 self._patch_cell_upper,
                 self._sums,
                 self._delta,
-                self._cell_cache,
-                self._cell_ids,
             )
             return self._sums.copy(), self._delta.copy()
         u = self._u
@@ -759,8 +753,6 @@ class ContactModel:
             self._patch_grid_shape,
             self._gradient_rows,
             self._law_c,
-            self._cell_cache,
-            self._cell_ids,
         )
 
     def record_external_evaluation(self, *, wrench: FloatArray, looked_up: int) -> None:

@@ -77,18 +77,16 @@ def base_forces(
     (
         body_a, body_b, inv_spacing, index_shift, affine, reference, radius, move_limit, points, bounds, cells,
         cell_base, cell_strides, cell_upper, clearance, node_base, node_strides, near_cells, candidate, sums, delta,
-        order, rootid, origin, spacing, grid_shape, gradient_rows, law, cell_cache, cell_ids,
+        order, rootid, origin, spacing, grid_shape, gradient_rows, law,
     ) = contact  # fmt: skip
     affine_maps(xpos, xmat, body_a, body_b, inv_spacing, index_shift, affine)
     if cull:
         looked_up = lumped_sums_culled(
             affine, reference, radius, move_limit, points, bounds, cells, cell_base, cell_strides, cell_upper,
-            clearance, node_base, node_strides, near_cells, candidate, sums, delta, cell_cache, cell_ids,
+            clearance, node_base, node_strides, near_cells, candidate, sums, delta,
         )  # fmt: skip
     else:
-        lumped_sums(
-            affine, points, bounds, cells, cell_base, cell_strides, cell_upper, sums, delta, cell_cache, cell_ids
-        )
+        lumped_sums(affine, points, bounds, cells, cell_base, cell_strides, cell_upper, sums, delta)
         looked_up = points.shape[0]
     contact_wrench[:, :] = 0.0
     lumped_forces(
@@ -146,9 +144,10 @@ def menisci_forces(
     xfrc = data[11]
     enabled, weight, k_diag, c_diag, is_hinge = stabiliser
     (
-        com, femur_patch, tibia_patch, springs, base, band, lam, settings, factor, factor_state,
+        com, femur_patch, tibia_patch, springs, base, base_rows, band, lam, settings, factor, factor_state,
     ) = qs  # fmt: skip
-    # qs: (rest COMs (N, 3), femur and tibia sample tables, springs, link matrix (band + 1, 6N), band, LM damping λ
+    # qs: (rest COMs (N, 3), femur and tibia sample tables, springs, link matrix (band + 1, 6N) and row-banded
+    #      (6N, band + 1), band, LM damping λ
     #      (1,), settings (7,) as levenberg_marquardt takes them, factor buffer, factor state (2,))
     limit = settings[0]
     rot, gen, blocks, r, step, points, normals, pose = scratch
@@ -168,14 +167,14 @@ def menisci_forces(
         pose[3, i] = 0.0
     pose[3, 3] = 1.0
     worst = evaluate(
-        u, com, pose, femur_patch, tibia_patch, springs, base, band, rot, gen, blocks, femur_out, tibia_out,
+        u, com, pose, femur_patch, tibia_patch, springs, base_rows, band, rot, gen, blocks, femur_out, tibia_out,
         spring_out, r, femur_wrench,
     )  # fmt: skip
     iterations = 1
     if worst > limit:
         status, iterations, worst = levenberg_marquardt(
-            u, com, pose, femur_patch, tibia_patch, springs, base, band, lam, settings, factor, factor_state, rot,
-            gen, step, (blocks, r, femur_out, tibia_out, spring_out, femur_wrench), trial, worst,
+            u, com, pose, femur_patch, tibia_patch, springs, base, base_rows, band, lam, settings, factor,
+            factor_state, rot, gen, step, (blocks, r, femur_out, tibia_out, spring_out, femur_wrench), trial, worst,
         )  # fmt: skip
         if status != 0:
             return status, iterations, worst

@@ -35,16 +35,26 @@ __all__ = [
 @njit(cache=True)
 def rotation_matrices(phi: np.ndarray) -> np.ndarray:
     """Rodrigues: (N, 3) rotation vectors (rad) → (N, 3, 3) rotation matrices (identity below 1e-12 rad)."""
-    n = phi.shape[0]
-    out = np.zeros((n, 3, 3))
-    for e in range(n):
-        theta = math.sqrt(phi[e, 0] ** 2 + phi[e, 1] ** 2 + phi[e, 2] ** 2)
+    out = np.empty((phi.shape[0], 3, 3))
+    rotations_of_elements(phi, 0, out)
+    return out
+
+
+@njit(cache=True)
+def rotations_of_elements(u: np.ndarray, first: int, out: np.ndarray) -> None:
+    """:func:`rotation_matrices` of the rotation vectors u[:, first:first + 3] (rad) into ``out`` (N, 3, 3)."""
+    for e in range(u.shape[0]):
+        for i in range(3):
+            for j in range(3):
+                out[e, i, j] = 0.0
+        p0, p1, p2 = u[e, first], u[e, first + 1], u[e, first + 2]
+        theta = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
         out[e, 0, 0] = 1.0
         out[e, 1, 1] = 1.0
         out[e, 2, 2] = 1.0
         if theta < 1e-12:
             continue
-        kx, ky, kz = phi[e, 0] / theta, phi[e, 1] / theta, phi[e, 2] / theta
+        kx, ky, kz = p0 / theta, p1 / theta, p2 / theta
         s = math.sin(theta)
         c = 1.0 - math.cos(theta)
         # R = I + s K + c K², K the cross-product matrix of the unit axis; K² = k kᵀ − I.
@@ -57,7 +67,6 @@ def rotation_matrices(phi: np.ndarray) -> np.ndarray:
         out[e, 2, 0] = -s * ky + c * kx * kz
         out[e, 1, 2] = -s * kx + c * ky * kz
         out[e, 2, 1] = s * kx + c * ky * kz
-    return out
 
 
 @njit(cache=True, inline="always")
@@ -179,6 +188,23 @@ def assemble_banded(
     for c in range(ab.shape[1]):
         ab[band, c] *= scale
     return ab
+
+
+@njit(cache=True)
+def row_banded_matvec(f: np.ndarray, band: int, x: np.ndarray, y: np.ndarray) -> None:
+    """y = A x for the symmetric A held row-banded: f (n, band + 1), A[i, j] (j − band ≤ i ≤ j) at
+    f[j, band + i − j] (LAPACK's upper band storage transposed: each column's band contiguous in memory)."""
+    n = x.shape[0]
+    for j in range(n):
+        y[j] = 0.0
+    for j in range(n):
+        xj = x[j]
+        acc = f[j, band] * xj
+        for i in range(max(0, j - band), j):
+            v = f[j, band + i - j]
+            y[i] += v * xj
+            acc += v * x[i]
+        y[j] += acc
 
 
 @njit(cache=True)
@@ -344,7 +370,7 @@ def _element_contacts(
     """:func:`sim.contact._kernels.element_contacts` with a patch's tables and outputs as tuples."""
     element_contacts(
         u, rot, com, patch[0], patch[1], to_grid, patch[2], patch[3], patch[4], patch[5], patch[6], patch[7],
-        patch[8], patch[9], patch[10], gen, blocks, out[0], out[1], out[2], out[3], patch[11], patch[12],
+        patch[8], patch[9], patch[10], gen, blocks, out[0], out[1], out[2], out[3],
     )  # fmt: skip
 
 
@@ -356,7 +382,7 @@ def evaluate(
     femur_patch: tuple[Any, ...],
     tibia_patch: tuple[Any, ...],
     springs: tuple[Any, ...],
-    base: np.ndarray,
+    base_rows: np.ndarray,
     band: int,
     rot: np.ndarray,
     gen: np.ndarray,
@@ -369,15 +395,16 @@ def evaluate(
 ) -> float:
     """``QuasiStaticMenisci._evaluate`` in one call: residual r (6N,) = contact + spring generalised forces − links·u
     at u (N, 6), the contact blocks, the per-patch info and the springs' tensions/Jacobians; returns max |r| (N).
+    base_rows: links + tethers, row-banded (:func:`row_banded_matvec`).
 
     Patches as tuples (local, bounds, origin, inv_spacing, cells, cell_strides, shape, gradient_rows,
-    node_strides, stiffness, exponent, cell cache, cell ids), their outputs (force, slope, point, normal); springs
+    node_strides, stiffness, exponent), their outputs (force, slope, point, normal); springs
     (element, local, anchor_element, anchor_local, stiffness, rest_length) and their outputs (tension, gb, ga).
     rot, gen, blocks: scratch (N, 3, 3), (N, 6), (N, 6, 6). femur_wrench (6,): force N and moment about the tibia
     origin N·m of the femur contacts on the elements, tibia frame (``MeniscusState.femur_wrench_on_tibia_frame``).
     """
     n = u.shape[0]
-    rot[:, :, :] = rotation_matrices(u[:, 3:])
+    rotations_of_elements(u, 3, rot)
     gen[:, :] = 0.0
     blocks[:, :, :] = 0.0
     _element_contacts(u, rot, com, femur_patch, tibia_in_femur, gen, blocks, femur_out)
@@ -389,11 +416,11 @@ def evaluate(
             spring_out[0], spring_out[1], spring_out[2],
         )  # fmt: skip
     flat = u.reshape(-1)
-    links = banded_matvec(base, band, flat)
+    row_banded_matvec(base_rows, band, flat, r)  # r = links · u for now
     g = gen.reshape(-1)
     worst = 0.0
     for i in range(6 * n):
-        r[i] = g[i] - links[i]
+        r[i] = g[i] - r[i]
         worst = max(worst, abs(r[i]))
     force, point, normal = femur_out[0], femur_out[2], femur_out[3]
     femur_wrench[:] = 0.0
@@ -420,6 +447,7 @@ def levenberg_marquardt(
     tibia_patch: tuple[Any, ...],
     springs: tuple[Any, ...],
     base: np.ndarray,
+    base_rows: np.ndarray,
     band: int,
     lam: np.ndarray,
     settings: np.ndarray,
@@ -469,8 +497,8 @@ def levenberg_marquardt(
                 biggest = max(biggest, abs(step[e, i]))
         trial_u[:, :] = work + step
         worst = evaluate(
-            trial_u, com, pose, femur_patch, tibia_patch, springs, base, band, rot, gen, t_blocks, t_femur, t_tibia,
-            t_spring, t_r, t_wrench,
+            trial_u, com, pose, femur_patch, tibia_patch, springs, base_rows, band, rot, gen, t_blocks, t_femur,
+            t_tibia, t_spring, t_r, t_wrench,
         )  # fmt: skip
         norm_t = math.sqrt(np.sum(t_r * t_r))
         if norm_t <= norm:

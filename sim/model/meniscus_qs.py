@@ -65,15 +65,9 @@ class ElementPatches:
     """(3,) grid nodes per axis."""
     node_strides: IntArray = field(init=False)
     """(3,) node strides of the flattened gradient field."""
-    cell_cache: FloatArray = field(init=False)
-    """(S, 8) each sample's copy of its current cell's coefficients (``sim.contact._kernels``)."""
-    cell_ids: IntArray = field(init=False)
-    """(S,) the cell row of that copy (−1: none)."""
 
     def __post_init__(self) -> None:
         self.tables = grid_tables(self.grid)  # shared fast trilinear tables (sim/contact/_lookup.py)
-        self.cell_cache = np.zeros((len(self.element), 8))
-        self.cell_ids = np.full(len(self.element), -1, dtype=np.int64)
         self.bounds = np.append(self.starts, len(self.element)).astype(np.int64)
         self.local_m = np.ascontiguousarray(self.local_m, dtype=np.float64)
         self.shape = np.asarray(self.tables.shape, dtype=np.int64)
@@ -212,6 +206,7 @@ class QuasiStaticMenisci:
         k = k + np.diag(tether)
         self._kl_sparse = scipy.sparse.csr_matrix(k)
         self._kl_banded = self._banded(k)
+        self._kl_rows = np.ascontiguousarray(self._kl_banded.T)  # row-banded copy (_qs_kernels.row_banded_matvec)
         # Diagonal 6×6 blocks in banded storage: element e, (i ≤ j) → ab[b + i − j, 6e + j].
         ii, jj = np.triu_indices(6)
         self._blk_i, self._blk_j = ii, jj
@@ -241,8 +236,6 @@ class QuasiStaticMenisci:
                 p.node_strides,
                 float(p.stiffness),
                 float(p.exponent),
-                p.cell_cache,
-                p.cell_ids,
             )
             for p in (self.patches[self._femur_patch], self.patches[self._tibia_patch])
         )
@@ -319,8 +312,6 @@ class QuasiStaticMenisci:
                 slope,
                 point,
                 normal,
-                patch.cell_cache,
-                patch.cell_ids,
             )
             info.append((force, slope, point, normal))
         return gen, blocks, info
@@ -480,7 +471,7 @@ class QuasiStaticMenisci:
             self._kernel_patches[0],
             self._kernel_patches[1],
             self._kernel_springs,
-            self._kl_banded,
+            self._kl_rows,
             self._band,
             self._scratch_rot,
             self._scratch_gen,
@@ -656,6 +647,7 @@ class QuasiStaticMenisci:
             self._kernel_patches[1],
             self._kernel_springs,
             self._kl_banded,
+            self._kl_rows,
             self._band,
             self._lambda_buffer,
             settings,
