@@ -199,6 +199,7 @@ def lumped_sums_culled(
     node_base: np.ndarray,
     node_strides: np.ndarray,
     near_cells: np.ndarray,
+    far_penetration: np.ndarray,
     candidate: np.ndarray,
     sums: np.ndarray,
     delta: np.ndarray,
@@ -208,14 +209,16 @@ def lumped_sums_culled(
     A patch whose transform moved a sample by up to its margin since its last full lookup (bound: translation +
     ‖ΔR‖_F × the largest sample radius, in cells; NaN reference = never looked up) is looked up in full, and its
     samples' candidate flags are renewed: a sample is a candidate when the clearance (cells to the nearest
-    danger cell) of its nearest node is below ``near_cells`` (margin + √3/2). Other patches look up their
-    candidates only. Skipped samples provably read no penetration, so the sums equal :func:`lumped_sums`'s
-    exactly (same order of addition).
+    danger cell) of its nearest node is below ``near_cells`` (margin + √3/2) and, where the grid's trilinear field
+    is L-Lipschitz (L from its node values) and the sample's margin ball lies inside the grid, its distance is at
+    most L × margin (penetration ≥ ``far_penetration``: a sample farther than that cannot reach the surface before
+    the next full lookup). Other patches look up their candidates only. Skipped samples provably read no
+    penetration, so the sums equal :func:`lumped_sums`'s exactly (same order of addition).
 
     Args beyond :func:`lumped_sums`: reference (P, 3, 4) the affine maps of the last full lookups (updated);
     radius (P,) the largest sample distance from body A's origin, m; move_limit (P,) cells; clearance (nodes,)
-        cells; node_base (P,), node_strides (P, 3) of each patch's grid; near_cells (P,); candidate (S,) flags
-        (updated).
+        cells; node_base (P,), node_strides (P, 3) of each patch's grid; near_cells (P,); far_penetration (P,) m
+        (−inf: no distance test); candidate (S,) flags (updated).
 
     Returns:
         the number of samples looked up.
@@ -244,7 +247,14 @@ def lumped_sums_culled(
                 n2 = _clip_cell(math.floor(u2 - 0.5), upper[2] - 1.0)
                 node = node_base[p] + int(n0) * node_strides[p, 0]
                 node += int(n1) * node_strides[p, 1] + int(n2) * node_strides[p, 2]
-                candidate[s] = clearance[node] < near_cells[p]
+                near = clearance[node] < near_cells[p]
+                ball = move_limit[p] + 1.0  # cells: the margin ball, and the sentinel ring kept at a cell's distance
+                inside = min(u0, u1, u2) >= 1.0 + ball
+                inside = inside and u0 <= upper[0] - ball and u1 <= upper[1] - ball and u2 <= upper[2] - ball
+                if near and inside:
+                    w = _penetration(cells, cell_base[p], cell_strides[p], upper, u0, u1, u2)
+                    near = w >= far_penetration[p]
+                candidate[s] = near
         looked_up += _patch_sums(
             p, a, points, patch_start, cells, cell_base, cell_strides, cell_upper, candidate, not refresh, sums, delta
         )

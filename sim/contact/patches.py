@@ -166,10 +166,14 @@ _RECHECK_EVERY = 16
 """While the candidates are that many (all slots are looked up, exact whatever the bound), the bound is checked
 and the candidates re-derived only every this many evaluations, so that they can shrink again."""
 
-DEFAULT_CULL_MARGIN_M = 1.0e-3
+DEFAULT_CULL_MARGIN_M = 0.5e-3
 """Default candidate-culling margin (see ``ContactModel``). On the parametric knee (TF + PF, 2,400 samples, 1 mm
-grid) 52 / 61 / 71 % of the samples are candidates at 0.5 / 1.0 / 1.5 mm (measured): the bound adds up to ~1.9
-grid cells to the margin (the danger cells reach a cell out of the surface; nearest-node rounding √3/2)."""
+grid) 52 / 61 / 71 % of the samples are clearance candidates at 0.5 / 1.0 / 1.5 mm (measured): that bound adds up
+to ~1.9 grid cells to the margin (the danger cells reach a cell out of the surface; nearest-node rounding √3/2).
+The compiled lookup also drops candidates farther than L × margin from the surface (L = √3, the Lipschitz
+constant of an exact distance grid): in the 800 N compression it looks up 705 samples per step on average at
+0.5 mm (1,072 at 1.0 mm; 1,525 with the clearance test alone at 1.0 mm, *measured*), and a full lookup (patch
+moved by the margin) is rare."""
 
 _SQRT3_HALF = 0.5 * np.sqrt(3.0)
 
@@ -404,6 +408,13 @@ class ContactModel:
         self._patch_node_base = np.array([b.node_offset for b in block_of], dtype=np.int64)
         self._patch_near_cells = np.array([b.near_cells for b in block_of], dtype=np.float64)
         self._patch_move_limit = np.broadcast_to(np.asarray(self._move_limit, dtype=np.float64), (npatch,)).copy()
+        # Distance test of the compiled culling: a sample farther than L × margin from the surface (L the Lipschitz
+        # constant of the grid's trilinear field) stays clear until the next full lookup. Grids with masked nodes
+        # (the large outside value inside the box) have L ≫ √3 and skip the test.
+        lipschitz = np.array([_trilinear_lipschitz(grids[p.grid]) for p in ordered])
+        usable = np.isfinite(self._patch_move_limit) & (lipschitz < 2.0)
+        margin_m = np.where(usable, self._patch_move_limit, 0.0) * self._patch_spacing
+        self._patch_far_penetration = np.where(usable, -(lipschitz * margin_m + 1e-9), -np.inf)
         self._law_c = np.ascontiguousarray(self._law)
         self._order_i64 = self._order.astype(np.int64)
         self._rootid_i64 = self._rootid.astype(np.int64)
@@ -551,6 +562,7 @@ class ContactModel:
                 self._patch_node_base,
                 self._patch_node_strides,
                 self._patch_near_cells,
+                self._patch_far_penetration,
                 self._candidate,
                 self._sums,
                 self._delta,
@@ -743,6 +755,7 @@ class ContactModel:
             self._patch_node_base,
             self._patch_node_strides,
             self._patch_near_cells,
+            self._patch_far_penetration,
             self._candidate,
             self._sums,
             self._delta,
@@ -936,6 +949,15 @@ class ContactModel:
             stiffness_N_per_m=slope,
             damping_Ns_per_m=damping,
         )
+
+
+def _trilinear_lipschitz(grid: SignedDistanceGrid) -> float:
+    """Lipschitz constant (m/m) of a grid's trilinear distance field: each gradient component within a cell is a
+    bilinear mix of that axis's node differences / h, so |∇| ≤ ‖(max |Δ_x|, max |Δ_y|, max |Δ_z|)‖ / h (√3 for an
+    exact distance field)."""
+    d = np.asarray(grid.distance_m, dtype=np.float64)
+    steps = [float(np.abs(np.diff(d, axis=axis)).max()) if d.shape[axis] > 1 else 0.0 for axis in range(3)]
+    return float(np.sqrt(np.sum(np.square(steps)))) / float(grid.spacing_m)
 
 
 def _check_patch(patch: ContactPatch, *, grids: Mapping[str, SignedDistanceGrid], nbody: int) -> None:

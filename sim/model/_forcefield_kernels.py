@@ -76,14 +76,14 @@ def base_forces(
     xfrc[:, :] = external
     (
         body_a, body_b, inv_spacing, index_shift, affine, reference, radius, move_limit, points, bounds, cells,
-        cell_base, cell_strides, cell_upper, clearance, node_base, node_strides, near_cells, candidate, sums, delta,
-        order, rootid, origin, spacing, grid_shape, gradient_rows, law,
+        cell_base, cell_strides, cell_upper, clearance, node_base, node_strides, near_cells, far_penetration, candidate,
+        sums, delta, order, rootid, origin, spacing, grid_shape, gradient_rows, law,
     ) = contact  # fmt: skip
     affine_maps(xpos, xmat, body_a, body_b, inv_spacing, index_shift, affine)
     if cull:
         looked_up = lumped_sums_culled(
             affine, reference, radius, move_limit, points, bounds, cells, cell_base, cell_strides, cell_upper,
-            clearance, node_base, node_strides, near_cells, candidate, sums, delta,
+            clearance, node_base, node_strides, near_cells, far_penetration, candidate, sums, delta,
         )  # fmt: skip
     else:
         lumped_sums(affine, points, bounds, cells, cell_base, cell_strides, cell_upper, sums, delta)

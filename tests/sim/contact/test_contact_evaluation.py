@@ -188,19 +188,22 @@ def _assert_results_close(result: ContactResult, expected: dict[str, np.ndarray]
 
 
 @pytest.mark.parametrize(
-    ("cull_margin_m", "compiled"), [(1.5e-3, False), (None, False), (None, True), (1.5e-3, True)]
+    ("cull_margin_m", "compiled"), [(1.5e-3, False), (None, False), (None, True), (1.5e-3, True), (0.3e-3, True)]
 )
 def test_lumped_evaluation_equals_the_straightforward_algorithm(
     grids: dict[str, SignedDistanceGrid], cull_margin_m: float | None, compiled: bool
 ) -> None:
     """Poses jump around and creep (culled lookups in between); every evaluation matches the reference, for the
-    NumPy path (culled or not) and the compiled lookup."""
+    NumPy path (culled or not) and the compiled lookup (whose culling also drops samples farther than L × margin
+    from the surface on the exact distance grids; the banded ones keep the clearance test alone)."""
     rng = np.random.default_rng(7)
     model, patches = _layout(rng)
     data = mujoco.MjData(model)
     contact = ContactModel(
         patches=patches, grids=grids, model=model, cull_margin_m=cull_margin_m, compiled=compiled
     )
+    if compiled and cull_margin_m is not None:
+        assert np.isfinite(contact._patch_far_penetration).any()  # the distance test is on (L = √3 grids)
     in_contact = 0
     for step in range(24):
         if step % 6 == 0:
