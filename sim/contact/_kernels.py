@@ -284,6 +284,11 @@ def element_contacts(
     slope: np.ndarray,
     point: np.ndarray,
     normal: np.ndarray,
+    reference: np.ndarray,
+    radius: np.ndarray,
+    move_limit: float,
+    far_penetration: float,
+    candidate: np.ndarray,
 ) -> None:
     """Lumped contact of every meniscus element against one grid (``QuasiStaticMenisci._contacts``, one patch).
 
@@ -305,8 +310,15 @@ def element_contacts(
         stiffness: k in N/m^e; exponent: e.
         gen (N, 6), blocks (N, 6, 6): accumulated into. force, slope (N,), point, normal (N, 3): written
         (NaN point/normal out of contact).
+        reference (N, 3, 4), radius (N,) m, move_limit cells, far_penetration m, candidate (S,): the culling of
+            :func:`lumped_sums_culled` per element — an element whose sample → index map moved by less than
+            ``move_limit`` cells since its last full lookup (``reference``, updated; NaN: never) looks up only its
+            candidate samples, those that were not farther than L × margin from the surface then (penetration ≥
+            ``far_penetration``; −inf: no culling). Skipped samples provably read no penetration: the result is
+            the full lookup's, bit for bit.
     """
     n = u.shape[0]
+    ball = move_limit + 1.0  # cells: the margin ball, and the sentinel ring kept at a cell's distance
     upper = shape.astype(np.float64)
     r = to_grid
     m = np.empty((3, 4))
@@ -324,19 +336,37 @@ def element_contacts(
         m00, m01, m02, m03 = m[0, 0], m[0, 1], m[0, 2], m[0, 3]
         m10, m11, m12, m13 = m[1, 0], m[1, 1], m[1, 2], m[1, 3]
         m20, m21, m22, m23 = m[2, 0], m[2, 1], m[2, 2], m[2, 3]
+        turned = 0.0
+        moved = 0.0
+        for i in range(3):
+            for j in range(3):
+                turned += (m[i, j] - reference[el, i, j]) ** 2
+            moved += (m[i, 3] - reference[el, i, 3]) ** 2
+        refresh = not (math.sqrt(turned) * radius[el] + math.sqrt(moved) < move_limit)
+        if refresh:
+            for i in range(3):
+                for j in range(4):
+                    reference[el, i, j] = m[i, j]
         wsum = 0.0
         deepest = 0.0
         q0 = 0.0
         q1 = 0.0
         q2 = 0.0
         for s in range(starts[el], starts[el + 1]):
+            if not (refresh or candidate[s]):
+                continue
             lx = local[s, 0]
             ly = local[s, 1]
             lz = local[s, 2]
             g0 = m00 * lx + m01 * ly + m02 * lz + m03
             g1 = m10 * lx + m11 * ly + m12 * lz + m13
             g2 = m20 * lx + m21 * ly + m22 * lz + m23
-            w = max(_penetration(cells, 0.0, cell_strides, upper, g0, g1, g2), 0.0)
+            pen = _penetration(cells, 0.0, cell_strides, upper, g0, g1, g2)
+            if refresh:
+                inside = min(g0, g1, g2) >= 1.0 + ball
+                inside = inside and g0 <= upper[0] - ball and g1 <= upper[1] - ball and g2 <= upper[2] - ball
+                candidate[s] = not (inside and pen < far_penetration)
+            w = max(pen, 0.0)
             wsum += w
             q0 += w * g0
             q1 += w * g1

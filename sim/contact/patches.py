@@ -411,7 +411,7 @@ class ContactModel:
         # Distance test of the compiled culling: a sample farther than L × margin from the surface (L the Lipschitz
         # constant of the grid's trilinear field) stays clear until the next full lookup. Grids with masked nodes
         # (the large outside value inside the box) have L ≫ √3 and skip the test.
-        lipschitz = np.array([_trilinear_lipschitz(grids[p.grid]) for p in ordered])
+        lipschitz = np.array([grids[p.grid].lipschitz_constant() for p in ordered])
         usable = np.isfinite(self._patch_move_limit) & (lipschitz < 2.0)
         margin_m = np.where(usable, self._patch_move_limit, 0.0) * self._patch_spacing
         self._patch_far_penetration = np.where(usable, -(lipschitz * margin_m + 1e-9), -np.inf)
@@ -949,15 +949,6 @@ class ContactModel:
             stiffness_N_per_m=slope,
             damping_Ns_per_m=damping,
         )
-
-
-def _trilinear_lipschitz(grid: SignedDistanceGrid) -> float:
-    """Lipschitz constant (m/m) of a grid's trilinear distance field: each gradient component within a cell is a
-    bilinear mix of that axis's node differences / h, so |∇| ≤ ‖(max |Δ_x|, max |Δ_y|, max |Δ_z|)‖ / h (√3 for an
-    exact distance field)."""
-    d = np.asarray(grid.distance_m, dtype=np.float64)
-    steps = [float(np.abs(np.diff(d, axis=axis)).max()) if d.shape[axis] > 1 else 0.0 for axis in range(3)]
-    return float(np.sqrt(np.sum(np.square(steps)))) / float(grid.spacing_m)
 
 
 def _check_patch(patch: ContactPatch, *, grids: Mapping[str, SignedDistanceGrid], nbody: int) -> None:

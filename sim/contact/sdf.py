@@ -167,6 +167,14 @@ class SignedDistanceGrid:
             self.distance_m, coordinates, order=1, mode="constant", cval=OUTSIDE_DISTANCE_M, prefilter=False
         )
 
+    def lipschitz_constant(self) -> float:
+        """Lipschitz constant (m/m) of the trilinear distance field: each gradient component within a cell is a
+        bilinear mix of that axis's node differences / h, so |∇| ≤ ‖(max |Δ_x|, max |Δ_y|, max |Δ_z|)‖ / h (√3 for
+        an exact distance field; masked nodes at ``OUTSIDE_DISTANCE_M`` make it large)."""
+        d = np.asarray(self.distance_m, dtype=np.float64)
+        steps = [float(np.abs(np.diff(d, axis=axis)).max()) if d.shape[axis] > 1 else 0.0 for axis in range(3)]
+        return float(np.sqrt(np.sum(np.square(steps)))) / float(self.spacing_m)
+
     def gradient_at(self, coordinates: FloatArray) -> FloatArray:
         """Trilinear distance gradient at (3, n) fractional node indices → (n, 3), zero off-grid (not
         normalised)."""

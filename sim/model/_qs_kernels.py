@@ -370,7 +370,8 @@ def _element_contacts(
     """:func:`sim.contact._kernels.element_contacts` with a patch's tables and outputs as tuples."""
     element_contacts(
         u, rot, com, patch[0], patch[1], to_grid, patch[2], patch[3], patch[4], patch[5], patch[6], patch[7],
-        patch[8], patch[9], patch[10], gen, blocks, out[0], out[1], out[2], out[3],
+        patch[8], patch[9], patch[10], gen, blocks, out[0], out[1], out[2], out[3], patch[11], patch[12], patch[13],
+        patch[14], patch[15],
     )  # fmt: skip
 
 
@@ -398,7 +399,8 @@ def evaluate(
     base_rows: links + tethers, row-banded (:func:`row_banded_matvec`).
 
     Patches as tuples (local, bounds, origin, inv_spacing, cells, cell_strides, shape, gradient_rows,
-    node_strides, stiffness, exponent), their outputs (force, slope, point, normal); springs
+    node_strides, stiffness, exponent, culling state: reference, radius, move limit, far penetration, candidate),
+    their outputs (force, slope, point, normal); springs
     (element, local, anchor_element, anchor_local, stiffness, rest_length) and their outputs (tension, gb, ga).
     rot, gen, blocks: scratch (N, 3, 3), (N, 6), (N, 6, 6). femur_wrench (6,): force N and moment about the tibia
     origin N·m of the femur contacts on the elements, tibia frame (``MeniscusState.femur_wrench_on_tibia_frame``).

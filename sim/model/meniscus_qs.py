@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from sim.contact._kernels import element_contacts
 from sim.contact._lookup import GridTables, grid_tables, penetration
+from sim.contact.patches import DEFAULT_CULL_MARGIN_M
 from sim.contact.sdf import SignedDistanceGrid
 from sim.forces.contact_law import _contact_law_arrays
 from sim.model._qs_kernels import (
@@ -65,9 +66,33 @@ class ElementPatches:
     """(3,) grid nodes per axis."""
     node_strides: IntArray = field(init=False)
     """(3,) node strides of the flattened gradient field."""
+    cull_margin_m: float = DEFAULT_CULL_MARGIN_M
+    """Culling of the compiled lookup (``sim.contact._kernels.element_contacts``): samples farther than L × this
+    from the surface are skipped until their element has moved by it (exact; off when the grid is not
+    L ≈ √3-Lipschitz)."""
+    reference: FloatArray = field(init=False)
+    """(N, 3, 4) each element's sample → grid-index map at its last full lookup (NaN: none yet)."""
+    radius_m: FloatArray = field(init=False)
+    """(N,) largest sample distance from each element's rest COM, m."""
+    candidate: NDArray[np.bool_] = field(init=False)
+    """(S,) samples near enough to the surface at their element's last full lookup."""
+    move_limit_cells: float = field(init=False)
+    far_penetration_m: float = field(init=False)
 
     def __post_init__(self) -> None:
         self.tables = grid_tables(self.grid)  # shared fast trilinear tables (sim/contact/_lookup.py)
+        n = len(self.starts)
+        self.reference = np.full((n, 3, 4), np.nan)
+        lengths = np.linalg.norm(self.local_m, axis=1)
+        self.radius_m = np.array(
+            [lengths[a:b].max() for a, b in zip(self.starts, [*self.starts[1:], len(lengths)], strict=True)]
+        )
+        self.candidate = np.ones(len(self.element), dtype=bool)
+        lipschitz = self.grid.lipschitz_constant()
+        margin_cells = self.cull_margin_m / self.grid.spacing_m
+        self.move_limit_cells = margin_cells * (1.0 - 1e-9) - 1e-6  # room for round-off in the bound
+        usable = lipschitz < 2.0
+        self.far_penetration_m = -(lipschitz * self.cull_margin_m + 1e-9) if usable else -np.inf
         self.bounds = np.append(self.starts, len(self.element)).astype(np.int64)
         self.local_m = np.ascontiguousarray(self.local_m, dtype=np.float64)
         self.shape = np.asarray(self.tables.shape, dtype=np.int64)
@@ -236,6 +261,11 @@ class QuasiStaticMenisci:
                 p.node_strides,
                 float(p.stiffness),
                 float(p.exponent),
+                p.reference,
+                p.radius_m,
+                float(p.move_limit_cells),
+                float(p.far_penetration_m),
+                p.candidate,
             )
             for p in (self.patches[self._femur_patch], self.patches[self._tibia_patch])
         )
@@ -312,6 +342,11 @@ class QuasiStaticMenisci:
                 slope,
                 point,
                 normal,
+                patch.reference,
+                patch.radius_m,
+                patch.move_limit_cells,
+                patch.far_penetration_m,
+                patch.candidate,
             )
             info.append((force, slope, point, normal))
         return gen, blocks, info

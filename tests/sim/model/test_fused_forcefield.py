@@ -193,3 +193,50 @@ def test_sampler_derived_series_have_one_row_per_sample(
     if name == "element_pos":  # element COMs in the world: within a few cm of the tibia origin
         tibia = d.xpos[knee.knee.tibia_body]
         assert np.linalg.norm(series[-1] - tibia, axis=1).max() < 0.06
+
+
+def test_culled_element_lookup_is_identical_to_the_full_lookup(
+    default_spec: KneeModelSpec, parametric_geometry: KneeGeometry
+) -> None:
+    """The loaded knee's elements creep and jump (culled lookups in between, full ones when an element moved by the
+    margin): the culled compiled lookup gives the full lookup's forces, points and stiffness bit for bit."""
+    from sim.contact._kernels import element_contacts
+    from sim.model._qs_kernels import rotation_matrices
+
+    knee = _knee(default_spec, parametric_geometry)
+    qs = knee.forces.menisci
+    assert qs is not None
+    m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
+    knee.forces.external_xfrc[knee.knee.tibia_body, 2] = 600.0
+    with knee.forces.installed():
+        for _ in range(200):
+            mujoco.mj_step(m, d)
+    pose = knee.forces._qs_scratch[7].copy()
+    femur = qs.patches[qs._femur_patch]
+    assert np.isfinite(femur.far_penetration_m)  # the parametric grids are exact distance fields
+    n = qs.n_elements
+    rng = np.random.default_rng(11)
+    state = (np.full((n, 3, 4), np.nan), np.ones(len(femur.element), dtype=bool))
+    skipped = 0
+    u = qs.u.copy()
+    for step in range(40):
+        u = u + rng.normal(scale=3e-4 if step % 10 == 0 else 2e-5, size=u.shape) * np.r_[np.ones(3), np.full(3, 0.05)]
+        rot = rotation_matrices(np.ascontiguousarray(u[:, 3:]))
+        results = []
+        for culled in (True, False):
+            out = (np.zeros((n, 6)), np.zeros((n, 6, 6)), np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3)))
+            t = femur.tables
+            element_contacts(
+                u, rot, qs.com_m, femur.local_m, femur.bounds, pose, femur.grid.origin_m, 1.0 / femur.grid.spacing_m,
+                t.cells, t.cell_strides, femur.shape, t.gradient_rows, femur.node_strides, float(femur.stiffness),
+                float(femur.exponent), *out,
+                state[0] if culled else np.full((n, 3, 4), np.nan), femur.radius_m, femur.move_limit_cells,
+                femur.far_penetration_m if culled else -np.inf,
+                state[1] if culled else np.ones(len(femur.element), dtype=bool),
+            )  # fmt: skip
+            results.append(out)
+        for a, b in zip(*results, strict=True):
+            np.testing.assert_array_equal(a, b)
+        skipped += int((~state[1]).sum())
+        assert results[1][2].max() > 0.0  # elements are in contact
+    assert skipped > 40 * 100  # the culling does skip samples
