@@ -21,7 +21,6 @@ from sim.kernel_cache import refresh_if_sources_changed
 
 __all__ = [
     "assemble_banded",
-    "banded_matvec",
     "block_factor",
     "block_solve",
     "chord_step",
@@ -205,20 +204,6 @@ def row_banded_matvec(f: np.ndarray, band: int, x: np.ndarray, y: np.ndarray) ->
             y[i] += v * xj
             acc += v * x[i]
         y[j] += acc
-
-
-@njit(cache=True)
-def banded_matvec(ab: np.ndarray, band: int, x: np.ndarray) -> np.ndarray:
-    """y = A x for the symmetric A held in upper banded storage ab (band + 1, n)."""
-    n = x.shape[0]
-    y = np.zeros(n)
-    for j in range(n):
-        y[j] += ab[band, j] * x[j]
-        for i in range(max(0, j - band), j):
-            v = ab[band + i - j, j]
-            y[i] += v * x[j]
-            y[j] += v * x[i]
-    return y
 
 
 @njit(cache=True)

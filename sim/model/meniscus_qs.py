@@ -27,7 +27,6 @@ import scipy.linalg.lapack
 import scipy.sparse
 from numpy.typing import NDArray
 
-from sim.contact._kernels import element_contacts
 from sim.contact._lookup import GridTables, grid_tables, penetration
 from sim.contact.patches import DEFAULT_CULL_MARGIN_M
 from sim.contact.sdf import SignedDistanceGrid
@@ -36,7 +35,6 @@ from sim.model._qs_kernels import (
     assemble_banded,
     chord_step,
     evaluate,
-    spring_forces,
 )
 from sim.vectors import cross
 
@@ -305,56 +303,11 @@ class QuasiStaticMenisci:
         """Number of elements."""
         return len(self.com_m)
 
-    def _contacts(
-        self, u: FloatArray, rot: FloatArray, tibia_in_femur: FloatArray
-    ) -> tuple[FloatArray, FloatArray, list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]]]:
-        """Generalised contact forces (N, 6) and rank-1 stiffness diag blocks (N, 6, 6) at u, plus per-patch info
-        (force N, dF/dδ N/m, point m, normal; each (N,) or (N, 3)): the compiled kernel
-        (``sim.contact._kernels.element_contacts``); :meth:`_contacts_numpy` is its reference."""
-        n = self.n_elements
-        gen = np.zeros((n, 6))
-        blocks = np.zeros((n, 6, 6))
-        info = []
-        identity = np.eye(4)
-        for patch in self.patches:
-            t = patch.tables
-            force, slope = np.empty(n), np.empty(n)
-            point, normal = np.empty((n, 3)), np.empty((n, 3))
-            element_contacts(
-                u,
-                rot,
-                self.com_m,
-                patch.local_m,
-                patch.bounds,
-                tibia_in_femur if patch.on_femur else identity,
-                patch.grid.origin_m,
-                1.0 / patch.grid.spacing_m,
-                t.cells,
-                t.cell_strides,
-                patch.shape,
-                t.gradient_rows,
-                patch.node_strides,
-                float(patch.stiffness),
-                float(patch.exponent),
-                gen,
-                blocks,
-                force,
-                slope,
-                point,
-                normal,
-                patch.reference,
-                patch.radius_m,
-                patch.move_limit_cells,
-                patch.far_penetration_m,
-                patch.candidate,
-            )
-            info.append((force, slope, point, normal))
-        return gen, blocks, info
-
     def _contacts_numpy(
         self, u: FloatArray, rot: FloatArray, tibia_in_femur: FloatArray
     ) -> tuple[FloatArray, FloatArray, list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]]]:
-        """NumPy reference of :meth:`_contacts` (same results to round-off; tested)."""
+        """Generalised contact forces (N, 6), rank-1 stiffness blocks (N, 6, 6) and per-patch info at u, in NumPy: the
+        reference of the compiled lookups (``sim.contact._kernels.element_contacts``; equal to round-off, tested)."""
         n = self.n_elements
         gen = np.zeros((n, 6))
         blocks = np.zeros((n, 6, 6))
@@ -399,30 +352,6 @@ class QuasiStaticMenisci:
                 )
             )
         return gen, blocks, info
-
-    def _springs_compiled(self, u: FloatArray, rot: FloatArray) -> tuple[FloatArray, _SpringJacobian, FloatArray]:
-        """:meth:`_springs` by the compiled kernel: generalised forces (N, 6), the springs' Jacobian, tensions (M,)."""
-        s = self.springs
-        m = len(s.element)
-        gen = np.zeros((self.n_elements, 6))
-        jac = _SpringJacobian(tension=np.zeros(m), gb=np.empty((m, 6)), ga=np.empty((m, 6)))
-        if m:
-            spring_forces(
-                u,
-                rot,
-                self.com_m,
-                self._spring_element,
-                self._spring_local,
-                self._spring_anchor,
-                self._spring_anchor_local,
-                self._spring_k,
-                self._spring_rest,
-                gen,
-                jac.tension,
-                jac.gb,
-                jac.ga,
-            )
-        return gen, jac, jac.tension
 
     def _springs(
         self, u: FloatArray, rot: FloatArray
@@ -490,8 +419,8 @@ class QuasiStaticMenisci:
         return _Evaluation(r, blocks, k_s, tension, info, wrench, float(np.max(np.abs(r))))
 
     def _evaluate_compiled(self, u: FloatArray, tibia_in_femur: FloatArray) -> _Evaluation:
-        """:meth:`_evaluate` in one compiled call (``sim.model._qs_kernels.evaluate``; the parts are
-        :meth:`_contacts` and :meth:`_springs_compiled`, the same kernels)."""
+        """:meth:`_evaluate` in one compiled call (``sim.model._qs_kernels.evaluate``: rotations, both sample sets'
+        lumped contacts ``sim.contact._kernels.element_contacts``, springs, links)."""
         n = self.n_elements
         m = len(self._spring_element)
         outs = tuple((np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3))) for _ in range(2))
