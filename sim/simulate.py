@@ -50,7 +50,10 @@ class SolverStats:
 
 def warning_counts(data: mujoco.MjData) -> dict[str, int]:
     """Non-zero MuJoCo warning counters by name."""
-    return {name: int(data.warning[i].number) for i, name in WARNING_NAMES.items() if data.warning[i].number}
+    numbers = data.warning.number  # all counters in one array (indexing the struct list costs µs per entry)
+    if not numbers.any():
+        return {}
+    return {name: int(numbers[i]) for i, name in WARNING_NAMES.items() if numbers[i]}
 
 
 def diagnose(model: mujoco.MjModel, data: mujoco.MjData, *, reason: str) -> str:

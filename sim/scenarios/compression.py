@@ -208,19 +208,23 @@ def _run_variant(
     load_now = [0.0]
 
     lx, ly, lz = (float(v) for v in load_point_local)
+    # Views into MjData / the force field (fixed memory), taken once: every attribute access on MjData builds a new
+    # array object, which at 1 kHz is a measurable part of the step.
+    tibia_xmat, tibia_xpos, tibia_xipos = d.xmat[tibia], d.xpos[tibia], d.xipos[tibia]
+    tibia_load = field_.external_xfrc[tibia]
 
     def apply_load(_: int) -> None:
         # Axial compressive load along the tibia's long axis (+z of the tibia frame), at the load point; torque
         # about the tibia's COM. Plain floats: this runs every step, where a dozen small NumPy calls cost ~15 µs.
-        r = d.xmat[tibia].tolist()
-        p = d.xpos[tibia].tolist()
-        c = d.xipos[tibia].tolist()
+        r = tibia_xmat.tolist()
+        p = tibia_xpos.tolist()
+        c = tibia_xipos.tolist()
         load = load_now[0]
         fx, fy, fz = r[2] * load, r[5] * load, r[8] * load
         ax = p[0] + r[0] * lx + r[1] * ly + r[2] * lz - c[0]
         ay = p[1] + r[3] * lx + r[4] * ly + r[5] * lz - c[1]
         az = p[2] + r[6] * lx + r[7] * ly + r[8] * lz - c[2]
-        field_.external_xfrc[tibia] = (fx, fy, fz, ay * fz - az * fy, az * fx - ax * fz, ax * fy - ay * fx)
+        tibia_load[:] = (fx, fy, fz, ay * fz - az * fy, az * fx - ax * fz, ax * fy - ay * fx)
 
     def point_of_load() -> FloatArray:
         return np.asarray(d.xpos[tibia] + d.xmat[tibia].reshape(3, 3) @ load_point_local)
