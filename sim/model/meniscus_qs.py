@@ -32,7 +32,6 @@ from sim.contact.patches import DEFAULT_CULL_MARGIN_M
 from sim.contact.sdf import SignedDistanceGrid
 from sim.forces.contact_law import _contact_law_arrays
 from sim.model._qs_kernels import (
-    assemble_banded,
     chord_step,
     evaluate,
 )
@@ -449,23 +448,9 @@ class QuasiStaticMenisci:
         info: list[_PatchInfo] = [outs[0], outs[1]] if self._femur_patch == 0 else [outs[1], outs[0]]
         return _Evaluation(r, blocks, jac, jac.tension, info, wrench, float(worst))
 
-    def _matrix(self, blocks: FloatArray, k_s: _SpringStiffness, n: int) -> FloatArray:
-        """The Levenberg–Marquardt matrix J + λ diag J (links, tethers, contact blocks, taut springs), upper banded."""
-        if isinstance(k_s, _SpringJacobian):
-            return np.asarray(
-                assemble_banded(
-                    self._kl_banded,
-                    self._band,
-                    blocks,
-                    self._spring_element,
-                    self._spring_anchor,
-                    self._spring_k,
-                    k_s.tension,
-                    k_s.gb,
-                    k_s.ga,
-                    self._lambda,
-                )
-            )
+    def _matrix(self, blocks: FloatArray, k_s: list[tuple[IntArray, FloatArray]], n: int) -> FloatArray:
+        """The Levenberg–Marquardt matrix J + λ diag J (links, tethers, contact blocks, taut springs), upper banded
+        (the NumPy reference; the compiled path assembles it in ``sim.model._qs_kernels.assemble_banded``)."""
         ab = self._kl_banded.copy()
         ab[self._blk_rows[None, :].repeat(n, 0), self._blk_cols] += blocks[:, self._blk_i, self._blk_j]
         for idx, block in k_s:
