@@ -36,20 +36,29 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--spec", help="KneeModelSpec JSON (default: parametric knee)")
     parser.add_argument("--profile", action="store_true", help="print where the time goes")
+    parser.add_argument("--repeats", type=int, default=3, help="scenario runs to time (default 3)")
     args = parser.parse_args()
     spec = KneeModelSpec.model_validate_json(Path(args.spec).read_text()) if args.spec else KneeModelSpec()
 
-    t0 = time.perf_counter()
-    result = run(spec, CompressionSpec(menisci="on"))
-    total = time.perf_counter() - t0
-    solver = result.variants[0].stats
-    wall_per_sim = solver.wall_time_s / solver.simulated_time_s
+    runs = []
+    for _ in range(args.repeats):  # the host's speed varies by tens of % from minute to minute: show each run
+        t0 = time.perf_counter()
+        result = run(spec, CompressionSpec(menisci="on"))
+        runs.append((result.variants[0].stats, time.perf_counter() - t0))
+    solver, total = runs[0]
     print(f"model: {spec.name}; elements {spec.meniscus.medial.n_elements}+{spec.meniscus.lateral.n_elements}")
     print(f"dt {solver.timestep_s * 1e3:.2f} ms, integrator {solver.integrator}, steps {solver.steps}")
-    print(f"stepping: {solver.steps / solver.wall_time_s:,.0f} steps/s, {wall_per_sim:.3f} s wall per simulated s")
-    print(f"real-time factor: {1 / wall_per_sim:.2f}× (target ≥ 4×)")
-    print(f"vs thesis (ADAMS, 30 s/s): {THESIS_COMPUTE_S_PER_SIM_S / wall_per_sim:.0f}× faster (target ≥ 120×)")
-    print(f"whole scenario incl. geometry + model build: {total:.2f} s")
+    factors = []
+    for n, (stats, whole) in enumerate(runs, start=1):
+        wall_per_sim = stats.wall_time_s / stats.simulated_time_s
+        factors.append(1 / wall_per_sim)
+        print(
+            f"run {n}: {stats.steps / stats.wall_time_s:,.0f} steps/s, {wall_per_sim:.3f} s wall per simulated s, "
+            f"real-time factor {1 / wall_per_sim:.2f}× (target ≥ 4×), vs thesis (ADAMS, 30 s/s) "
+            f"{THESIS_COMPUTE_S_PER_SIM_S / wall_per_sim:.0f}× faster (target ≥ 120×); whole scenario incl. "
+            f"geometry + model build {whole:.2f} s"
+        )
+    print(f"real-time factor: median {np.median(factors):.2f}×, best {max(factors):.2f}× of {len(runs)} runs")
 
     # One step under load (600 N on the tibia), in this thread's CPU time (less sensitive to the other core's load
     # than wall time; medians of single steps): the whole step and the force callback, fused (one compiled call, the
