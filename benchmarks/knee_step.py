@@ -45,7 +45,7 @@ def main() -> None:
         t0 = time.perf_counter()
         result = run(spec, CompressionSpec(menisci="on"))
         runs.append((result.variants[0].stats, time.perf_counter() - t0))
-    solver, total = runs[0]
+    solver = runs[0][0]
     print(f"model: {spec.name}; elements {spec.meniscus.medial.n_elements}+{spec.meniscus.lateral.n_elements}")
     print(f"dt {solver.timestep_s * 1e3:.2f} ms, integrator {solver.integrator}, steps {solver.steps}")
     factors = []

@@ -289,6 +289,7 @@ def element_contacts(
     move_limit: float,
     far_penetration: float,
     candidate: np.ndarray,
+    with_blocks: bool,
 ) -> None:
     """Lumped contact of every meniscus element against one grid (``QuasiStaticMenisci._contacts``, one patch).
 
@@ -316,6 +317,7 @@ def element_contacts(
             candidate samples, those that were not farther than L × margin from the surface then (penetration ≥
             ``far_penetration``; −inf: no culling). Skipped samples provably read no penetration: the result is
             the full lookup's, bit for bit.
+        with_blocks: accumulate ``blocks`` (False: left untouched; a chord step that reuses its factor needs none).
     """
     n = u.shape[0]
     ball = move_limit + 1.0  # cells: the margin ball, and the sentinel ring kept at a cell's distance
@@ -401,8 +403,10 @@ def element_contacts(
             g = (nx, ny, nz, ay * nz - az * ny, az * nx - ax * nz, ax * ny - ay * nx)
             for i in range(6):
                 gen[el, i] += f * g[i]
-                for j in range(6):
-                    blocks[el, i, j] += k * g[i] * g[j]
+            if with_blocks:
+                for i in range(6):
+                    for j in range(6):
+                        blocks[el, i, j] += k * g[i] * g[j]
             force[el] = f
             slope[el] = k
             point[el, 0] = px

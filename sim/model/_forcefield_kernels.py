@@ -120,7 +120,6 @@ def menisci_forces(
     spring_out: tuple[Any, ...],
     scratch: tuple[Any, ...],
     femur_wrench: np.ndarray,
-    trial: tuple[Any, ...],
 ) -> tuple[int, int, float]:
     """The quasi-static menisci's solve and their load transfer (``KneeForceField._apply_menisci`` with
     ``QuasiStaticMenisci.solve``, compiled).
@@ -128,7 +127,7 @@ def menisci_forces(
     Evaluates the elements at u for the current tibia-in-femur pose. In balance to within the residual limit: reports
     these forces and takes the (chord) Levenberg–Marquardt step towards the next equilibrium (u updated in place;
     the reported u goes to ``u_reported``). Out of balance: iterates to equilibrium first
-    (:func:`~sim.model._qs_kernels.levenberg_marquardt`; ``trial`` its buffers). Then passes the femur contacts'
+    (:func:`~sim.model._qs_kernels.levenberg_marquardt`). Then passes the femur contacts'
     wrench on to the tibia (and its reaction to the femur) and adds the stabiliser's point terms.
 
     Args:
@@ -166,15 +165,22 @@ def menisci_forces(
         )
         pose[3, i] = 0.0
     pose[3, 3] = 1.0
+    # The chord step reuses its factor (and needs no contact blocks) unless the factor is due to be renewed.
+    reuse = factor_state[0] == 1 and factor_state[1] < int(settings[6])
     worst = evaluate(
         u, com, pose, femur_patch, tibia_patch, springs, base_rows, band, rot, gen, blocks, femur_out, tibia_out,
-        spring_out, r, femur_wrench,
+        spring_out, r, femur_wrench, not reuse,
     )  # fmt: skip
     iterations = 1
+    if worst > limit and reuse:  # out of balance: the iteration needs the blocks after all
+        worst = evaluate(
+            u, com, pose, femur_patch, tibia_patch, springs, base_rows, band, rot, gen, blocks, femur_out,
+            tibia_out, spring_out, r, femur_wrench, True,
+        )  # fmt: skip
     if worst > limit:
         status, iterations, worst = levenberg_marquardt(
             u, com, pose, femur_patch, tibia_patch, springs, base, base_rows, band, lam, settings, factor,
-            factor_state, rot, gen, step, (blocks, r, femur_out, tibia_out, spring_out, femur_wrench), trial, worst,
+            factor_state, rot, gen, step, (blocks, r, femur_out, tibia_out, spring_out, femur_wrench), worst,
         )  # fmt: skip
         if status != 0:
             return status, iterations, worst
@@ -304,7 +310,6 @@ def knee_forces_with_menisci(
     spring_out: tuple[Any, ...],
     scratch: tuple[Any, ...],
     femur_wrench: np.ndarray,
-    trial: tuple[Any, ...],
 ) -> tuple[int, int, int, float]:
     """:func:`base_forces`, :func:`menisci_forces` and, when the menisci solved, :func:`commit`: one dispatch.
 
@@ -316,7 +321,7 @@ def knee_forces_with_menisci(
     )
     status, iterations, worst = menisci_forces(
         data, bodies, stabiliser, qs, qs_terms, u, u_reported, femur_out, tibia_out, spring_out, scratch,
-        femur_wrench, trial,
+        femur_wrench,
     )  # fmt: skip
     if status == 0:
         qpos, qvel, jnt_stiffness, dof_damping, qpos_spring, joint_ids, dof, qadr = commit_tables

@@ -351,12 +351,13 @@ def _element_contacts(
     gen: np.ndarray,
     blocks: np.ndarray,
     out: tuple[Any, ...],
+    with_blocks: bool,
 ) -> None:
     """:func:`sim.contact._kernels.element_contacts` with a patch's tables and outputs as tuples."""
     element_contacts(
         u, rot, com, patch[0], patch[1], to_grid, patch[2], patch[3], patch[4], patch[5], patch[6], patch[7],
         patch[8], patch[9], patch[10], gen, blocks, out[0], out[1], out[2], out[3], patch[11], patch[12], patch[13],
-        patch[14], patch[15],
+        patch[14], patch[15], with_blocks,
     )  # fmt: skip
 
 
@@ -378,6 +379,7 @@ def evaluate(
     spring_out: tuple[Any, ...],
     r: np.ndarray,
     femur_wrench: np.ndarray,
+    with_blocks: bool = True,
 ) -> float:
     """``QuasiStaticMenisci._evaluate`` in one call: residual r (6N,) = contact + spring generalised forces − links·u
     at u (N, 6), the contact blocks, the per-patch info and the springs' tensions/Jacobians; returns max |r| (N).
@@ -389,13 +391,15 @@ def evaluate(
     (element, local, anchor_element, anchor_local, stiffness, rest_length) and their outputs (tension, gb, ga).
     rot, gen, blocks: scratch (N, 3, 3), (N, 6), (N, 6, 6). femur_wrench (6,): force N and moment about the tibia
     origin N·m of the femur contacts on the elements, tibia frame (``MeniscusState.femur_wrench_on_tibia_frame``).
+    with_blocks: False leaves ``blocks`` untouched (stale) — for a chord step that reuses its factor.
     """
     n = u.shape[0]
     rotations_of_elements(u, 3, rot)
     gen[:, :] = 0.0
-    blocks[:, :, :] = 0.0
-    _element_contacts(u, rot, com, femur_patch, tibia_in_femur, gen, blocks, femur_out)
-    _element_contacts(u, rot, com, tibia_patch, np.eye(4), gen, blocks, tibia_out)
+    if with_blocks:
+        blocks[:, :, :] = 0.0
+    _element_contacts(u, rot, com, femur_patch, tibia_in_femur, gen, blocks, femur_out, with_blocks)
+    _element_contacts(u, rot, com, tibia_patch, np.eye(4), gen, blocks, tibia_out, with_blocks)
     spring_out[0][:] = 0.0
     if springs[0].shape[0]:
         spring_forces(
@@ -444,7 +448,6 @@ def levenberg_marquardt(
     gen: np.ndarray,
     step: np.ndarray,
     current: tuple[Any, ...],
-    trial: tuple[Any, ...],
     residual: float,
 ) -> tuple[int, int, float]:
     """The out-of-balance branch of ``QuasiStaticMenisci.solve`` (compiled, same rule): Levenberg–Marquardt steps
@@ -452,7 +455,7 @@ def levenberg_marquardt(
     failure; up to settings' max_iterations, extended one by one (up to max_iterations_hard) while out of balance.
 
     ``current`` = (blocks, r, femur out, tibia out, spring out, femur wrench): the evaluation at u on entry, the
-    accepted one on return; ``trial``: buffers of the same shapes. settings (7,) = [residual limit N,
+    accepted one on return (the trial evaluations use buffers of their own). settings (7,) = [residual limit N,
     max_iterations, max_iterations_hard, tolerance m, max step m, max step rad, refactor_every]. u (N, 6) is
     updated only on success.
 
@@ -464,7 +467,14 @@ def levenberg_marquardt(
     hard = int(settings[2])
     tolerance = settings[3]
     blocks, r, femur_out, tibia_out, spring_out, wrench = current
-    t_blocks, t_r, t_femur, t_tibia, t_spring, t_wrench = trial
+    n = u.shape[0]
+    m = spring_out[0].shape[0]
+    t_blocks = np.empty_like(blocks)
+    t_r = np.empty_like(r)
+    t_femur = (np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3)))
+    t_tibia = (np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3)))
+    t_spring = (np.empty(m), np.empty((m, 6)), np.empty((m, 6)))
+    t_wrench = np.empty(6)
     work = u.copy()
     trial_u = np.empty_like(u)
     norm = math.sqrt(np.sum(r * r))

@@ -227,14 +227,6 @@ class KneeForceField:
             self._qs_femur_wrench = np.zeros(6)
             self._qs_residual = 0.0
             self._qs_iterations = 1
-            self._qs_trial = (
-                np.zeros((n, 6, 6)),
-                np.zeros(6 * n),
-                (np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3))),
-                (np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3))),
-                (np.zeros(ms), np.zeros((ms, 6)), np.zeros((ms, 6))),
-                np.zeros(6),
-            )
 
     def _data_views(self, d: mujoco.MjData) -> tuple[NDArray[np.float64], ...]:
         """The MuJoCo arrays the fused kernels read and write (views, cached per ``MjData``)."""
@@ -303,7 +295,6 @@ class KneeForceField:
                 self._qs_spring_out,
                 self._qs_scratch,
                 self._qs_femur_wrench,
-                self._qs_trial,
             )
             qs.after_tracking()
             if status == 0:

@@ -233,6 +233,7 @@ def test_culled_element_lookup_is_identical_to_the_full_lookup(
                 state[0] if culled else np.full((n, 3, 4), np.nan), femur.radius_m, femur.move_limit_cells,
                 femur.far_penetration_m if culled else -np.inf,
                 state[1] if culled else np.ones(len(femur.element), dtype=bool),
+                True,
             )  # fmt: skip
             results.append(out)
         for a, b in zip(*results, strict=True):
