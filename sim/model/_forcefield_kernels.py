@@ -41,6 +41,7 @@ def base_forces(
     tension: np.ndarray,
     contact_out: np.ndarray,
     contact_wrench: np.ndarray,
+    followers: tuple[Any, ...],
 ) -> int:
     """Start the step: zero the stabiliser's diagonals, ligament bundles, external loads, cartilage contact.
 
@@ -48,6 +49,8 @@ def base_forces(
         data: MuJoCo arrays (xpos, xmat, xipos, xaxis, xanchor, cvel, subtree_com, ten_J, ten_length,
             ten_velocity, qfrc_passive, xfrc_applied); qfrc_passive and xfrc_applied are written.
         external: (nbody, 6) external wrenches (force N, torque about the COM N·m); ``xfrc_applied`` = these.
+        followers: (body ids (K,), points (K, 3) m and forces (K, 3) N in those bodies' frames): loads that follow
+            their body, added to ``xfrc_applied`` in world (force, and its moment about the body's COM).
         ligaments: (tendon ids, k N, l0 m, eps1, c N·s/m, entries, rows, dofs, Jacobian entries (L, J), their
             dofs (L, J)) as ``LigamentBinder`` / ``KneeForceField`` hold them.
         stabiliser: (enabled, weight (nv,), k_diag (nv,), c_diag (nv,), is_hinge (njnt,)).
@@ -74,6 +77,23 @@ def base_forces(
                 g[j] = ten_j[g_entries[b, j]] if g_entries[b, j] >= 0 else 0.0
             _accumulate(g_dofs[b], g, slope[b], damping[b], weight, k_diag, c_diag)
     xfrc[:, :] = external
+    follower_body, follower_point, follower_force = followers
+    for f in range(follower_body.shape[0]):
+        b = follower_body[f]
+        rb = xmat[b]
+        fw = np.zeros(3)
+        arm = np.zeros(3)
+        for i in range(3):
+            for j in range(3):
+                fw[i] += rb[3 * i + j] * follower_force[f, j]
+                arm[i] += rb[3 * i + j] * follower_point[f, j]
+            arm[i] += xpos[b, i] - xipos[b, i]
+        xfrc[b, 0] += fw[0]
+        xfrc[b, 1] += fw[1]
+        xfrc[b, 2] += fw[2]
+        xfrc[b, 3] += arm[1] * fw[2] - arm[2] * fw[1]
+        xfrc[b, 4] += arm[2] * fw[0] - arm[0] * fw[2]
+        xfrc[b, 5] += arm[0] * fw[1] - arm[1] * fw[0]
     (
         body_a, body_b, inv_spacing, index_shift, affine, reference, radius, move_limit, points, bounds, cells,
         cell_base, cell_strides, cell_upper, clearance, node_base, node_strides, near_cells, far_penetration, candidate,
@@ -270,6 +290,7 @@ def knee_forces(
     contact_out: np.ndarray,
     contact_wrench: np.ndarray,
     commit_tables: tuple[Any, ...],
+    followers: tuple[Any, ...],
 ) -> int:
     """:func:`base_forces` then :func:`commit`: the whole callback of a knee without menisci, one dispatch.
 
@@ -277,8 +298,9 @@ def knee_forces(
     Returns the number of contact samples looked up.
     """
     looked_up = base_forces(
-        data, external, ligaments, stabiliser, contact, cull, patch_terms, tension, contact_out, contact_wrench
-    )
+        data, external, ligaments, stabiliser, contact, cull, patch_terms, tension, contact_out, contact_wrench,
+        followers,
+    )  # fmt: skip
     qpos, qvel, jnt_stiffness, dof_damping, qpos_spring, joint_ids, dof, qadr = commit_tables
     commit(
         data[10], qpos, qvel, jnt_stiffness, dof_damping, qpos_spring, joint_ids, dof, qadr, stabiliser[2],
@@ -300,6 +322,7 @@ def knee_forces_with_menisci(
     contact_out: np.ndarray,
     contact_wrench: np.ndarray,
     commit_tables: tuple[Any, ...],
+    followers: tuple[Any, ...],
     bodies: np.ndarray,
     qs: tuple[Any, ...],
     qs_terms: tuple[Any, ...],
@@ -317,8 +340,9 @@ def knee_forces_with_menisci(
     the step (the Python solve, which raises the solver's error, then the commit).
     """
     looked_up = base_forces(
-        data, external, ligaments, stabiliser, contact, cull, patch_terms, tension, contact_out, contact_wrench
-    )
+        data, external, ligaments, stabiliser, contact, cull, patch_terms, tension, contact_out, contact_wrench,
+        followers,
+    )  # fmt: skip
     status, iterations, worst = menisci_forces(
         data, bodies, stabiliser, qs, qs_terms, u, u_reported, femur_out, tibia_out, spring_out, scratch,
         femur_wrench,

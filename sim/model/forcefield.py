@@ -69,6 +69,12 @@ class KneeForceField:
         self.contact = contact
         self.external_xfrc = np.zeros((m.nbody, 6))
         """External wrenches [force, torque about the body COM] in world, N and N·m; scenarios write here."""
+        self.follower_body = np.zeros(0, dtype=np.int64)
+        """(K,) bodies carrying follower loads (:meth:`add_follower_load`)."""
+        self.follower_point_local_m = np.zeros((0, 3))
+        """(K, 3) their points of application in the body frames, m."""
+        self.follower_force_local_N = np.zeros((0, 3))
+        """(K, 3) their forces in the body frames, N (scenarios set these each step)."""
         self.ligaments = (
             LigamentBinder(
                 m,
@@ -140,6 +146,27 @@ class KneeForceField:
         )
         if self.fused:
             self._setup_fused()
+
+    def add_follower_load(self, *, body: int, point_local_m: FloatArray) -> int:
+        """A load fixed in ``body``'s frame at a body-fixed point (it turns with the body); returns its index k.
+        Set its force (N, body frame) in ``follower_force_local_N[k]``; it is applied each step in world, with its
+        moment about the body's COM, on top of ``external_xfrc``. Adding a load replaces the arrays: hold views into
+        them only after the last one is added."""
+        self.follower_body = np.append(self.follower_body, np.int64(body))
+        point = np.asarray(point_local_m, dtype=np.float64).reshape(1, 3)
+        self.follower_point_local_m = np.ascontiguousarray(np.vstack([self.follower_point_local_m, point]))
+        self.follower_force_local_N = np.ascontiguousarray(np.vstack([self.follower_force_local_N, np.zeros((1, 3))]))
+        return len(self.follower_body) - 1
+
+    def _apply_followers(self, d: mujoco.MjData) -> None:
+        """Add the follower loads to ``xfrc_applied`` (the NumPy path; the fused kernel does the same)."""
+        for b, point, force in zip(
+            self.follower_body, self.follower_point_local_m, self.follower_force_local_N, strict=True
+        ):
+            rot = d.xmat[b].reshape(3, 3)
+            world = rot @ force
+            d.xfrc_applied[b, :3] += world
+            d.xfrc_applied[b, 3:] += cross(rot @ point + d.xpos[b] - d.xipos[b], world)
 
     @property
     def last(self) -> ForceSnapshot:
@@ -270,6 +297,7 @@ class KneeForceField:
                 self._contact_out,
                 self._contact_wrench,
                 self._commit_tables,
+                (self.follower_body, self.follower_point_local_m, self.follower_force_local_N),
             )
         else:
             qs = self.menisci
@@ -285,6 +313,7 @@ class KneeForceField:
                 self._contact_out,
                 self._contact_wrench,
                 self._commit_tables,
+                (self.follower_body, self.follower_point_local_m, self.follower_force_local_N),
                 self._bodies,
                 qs.tracking_tables(),
                 self._qs_terms,
@@ -338,6 +367,7 @@ class KneeForceField:
             else:
                 stab.add_rank1(dofs=self._lig_dofs, g=g, stiffness=kl, damping=cl)
         d.xfrc_applied[:] = self.external_xfrc
+        self._apply_followers(d)
         state = None
         if self.contact is not None:
             self.contact.forget_applied()  # xfrc_applied was just reset to the external loads

@@ -207,24 +207,13 @@ def _run_variant(
     sampler = KneeSampler(knee=knee, capacity=n_ramp // every + 2)
     load_now = [0.0]
 
-    lx, ly, lz = (float(v) for v in load_point_local)
-    # Views into MjData / the force field (fixed memory), taken once: every attribute access on MjData builds a new
-    # array object, which at 1 kHz is a measurable part of the step.
-    tibia_xmat, tibia_xpos, tibia_xipos = d.xmat[tibia], d.xpos[tibia], d.xipos[tibia]
-    tibia_load = field_.external_xfrc[tibia]
+    # Axial compressive load along the tibia's long axis (+z of the tibia frame) at the load point: a follower load
+    # of the force field (applied inside the compiled callback, with its moment about the tibia's COM).
+    load = field_.add_follower_load(body=tibia, point_local_m=load_point_local)
+    axial = field_.follower_force_local_N[load]
 
     def apply_load(_: int) -> None:
-        # Axial compressive load along the tibia's long axis (+z of the tibia frame), at the load point; torque
-        # about the tibia's COM. Plain floats: this runs every step, where a dozen small NumPy calls cost ~15 µs.
-        r = tibia_xmat.tolist()
-        p = tibia_xpos.tolist()
-        c = tibia_xipos.tolist()
-        load = load_now[0]
-        fx, fy, fz = r[2] * load, r[5] * load, r[8] * load
-        ax = p[0] + r[0] * lx + r[1] * ly + r[2] * lz - c[0]
-        ay = p[1] + r[3] * lx + r[4] * ly + r[5] * lz - c[1]
-        az = p[2] + r[6] * lx + r[7] * ly + r[8] * lz - c[2]
-        tibia_load[:] = (fx, fy, fz, ay * fz - az * fy, az * fx - ax * fz, ax * fy - ay * fx)
+        axial[2] = load_now[0]
 
     def point_of_load() -> FloatArray:
         return np.asarray(d.xpos[tibia] + d.xmat[tibia].reshape(3, 3) @ load_point_local)

@@ -241,3 +241,31 @@ def test_culled_element_lookup_is_identical_to_the_full_lookup(
         skipped += int((~state[1]).sum())
         assert results[1][2].max() > 0.0  # elements are in contact
     assert skipped > 40 * 100  # the culling does skip samples
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_follower_load_equals_the_same_wrench_given_in_world(
+    default_spec: KneeModelSpec, parametric_geometry: KneeGeometry, fused: bool
+) -> None:
+    """A load fixed in the tibia frame (force f at point p) writes the same xfrc_applied as the world wrench
+    [R f, (R p + x − x_com) × R f] given as an external load, on a tilted tibia."""
+    knee = _knee(default_spec, parametric_geometry, menisci=False)
+    forces = knee.forces
+    forces.fused = fused
+    m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
+    d.qpos[:] = d.qpos + np.random.default_rng(4).normal(scale=0.02, size=m.nq)
+    mujoco.mj_forward(m, d)
+    tib = knee.knee.tibia_body
+    point, force = np.array([0.004, -0.01, -0.15]), np.array([12.0, -30.0, 600.0])
+    k = forces.add_follower_load(body=tib, point_local_m=point)
+    forces.follower_force_local_N[k] = force
+    forces(m, d)
+    with_follower = d.xfrc_applied.copy()
+    rot = d.xmat[tib].reshape(3, 3)
+    world = rot @ force
+    forces.follower_force_local_N[k] = 0.0
+    forces.external_xfrc[tib, :3] = world
+    forces.external_xfrc[tib, 3:] = np.cross(rot @ point + d.xpos[tib] - d.xipos[tib], world)
+    forces(m, d)
+    np.testing.assert_allclose(with_follower, d.xfrc_applied, rtol=0, atol=1e-9)
+    assert np.abs(world).max() > 500.0
