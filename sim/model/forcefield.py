@@ -136,16 +136,31 @@ class KneeForceField:
         self._last = ForceSnapshot(ligament_tension_N=np.zeros(len(ids)), contact=None)
         self._pending: tuple[NDArray[np.float64], MeniscusState | None, bool] | None = None
         self.evaluations = 0
-        self.fused = bool(
-            fused
-            and compiled
+        self._fusable = bool(
+            compiled
             and self.ligaments is not None
             and contact is not None
             and contact.fusable
             and (menisci is None or menisci.compiled)
         )
-        if self.fused:
+        if self._fusable:
             self._setup_fused()
+        self._fused = False
+        self.fused = fused and self._fusable
+
+    @property
+    def fused(self) -> bool:
+        """Whether the callback runs as one compiled call (else the same kernels one by one from Python)."""
+        return self._fused
+
+    @fused.setter
+    def fused(self, value: bool) -> None:
+        if value and not self._fusable:
+            raise ValueError(
+                "this force field cannot run fused: it needs the compiled path, ligaments, a lumped compiled contact "
+                "model and compiled (quasi-static) menisci"
+            )
+        self._fused = bool(value)
 
     def add_follower_load(self, *, body: int, point_local_m: FloatArray) -> int:
         """A load fixed in ``body``'s frame at a body-fixed point (it turns with the body); returns its index k.

@@ -269,3 +269,20 @@ def test_follower_load_equals_the_same_wrench_given_in_world(
     forces(m, d)
     np.testing.assert_allclose(with_follower, d.xfrc_applied, rtol=0, atol=1e-9)
     assert np.abs(world).max() > 500.0
+
+
+def test_reference_force_field_refuses_the_fused_path(
+    default_spec: KneeModelSpec, parametric_geometry: KneeGeometry
+) -> None:
+    """The NumPy reference (compiled=False) runs kernel-free; asking it to fuse is an error, not a silent switch."""
+    knee = assemble_knee(
+        spec=default_spec,
+        menisci=True,
+        geometry=parametric_geometry,
+        tibia_dofs=[d for d in TIBIA_DOFS if d != "flexion"],
+        gravity=False,
+        compiled=False,
+    )
+    assert not knee.forces.fused
+    with pytest.raises(ValueError, match="cannot run fused"):
+        knee.forces.fused = True
