@@ -385,8 +385,8 @@ class ContactModel:
         # Culling state: per patch the transform at its last full lookup (NaN: never) and its largest sample
         # radius; per sample whether it was a candidate then.
         self._cull = cull_margin_m is not None and mode == "lumped"
-        margin_cells = np.inf if cull_margin_m is None else cull_margin_m / spacing
-        self._move_limit = margin_cells * (1.0 - 1e-9) - 1e-6  # cells; leaves room for round-off in the bound
+        limits = {name: culling_limits(grid=grids[name], margin_m=cull_margin_m) for name in {p.grid for p in ordered}}
+        self._move_limit = np.array([limits[p.grid][0] for p in ordered])  # cells, per patch
         self._radius = np.array([float(np.sqrt((pts * pts).sum(axis=1)).max()) for pts in points])
         self._reference = np.full((npatch, 3, 4), np.nan)
         self._candidate = np.zeros(self._sample_count, dtype=bool)
@@ -407,14 +407,8 @@ class ContactModel:
         self._patch_node_strides = np.ascontiguousarray([b.node_strides for b in block_of], dtype=np.int64)
         self._patch_node_base = np.array([b.node_offset for b in block_of], dtype=np.int64)
         self._patch_near_cells = np.array([b.near_cells for b in block_of], dtype=np.float64)
-        self._patch_move_limit = np.broadcast_to(np.asarray(self._move_limit, dtype=np.float64), (npatch,)).copy()
-        # Distance test of the compiled culling: a sample farther than L × margin from the surface (L the Lipschitz
-        # constant of the grid's trilinear field) stays clear until the next full lookup. Grids with masked nodes
-        # (the large outside value inside the box) have L ≫ √3 and skip the test.
-        lipschitz = np.array([grids[p.grid].lipschitz_constant() for p in ordered])
-        usable = np.isfinite(self._patch_move_limit) & (lipschitz < 2.0)
-        margin_m = np.where(usable, self._patch_move_limit, 0.0) * self._patch_spacing
-        self._patch_far_penetration = np.where(usable, -(lipschitz * margin_m + 1e-9), -np.inf)
+        self._patch_move_limit = self._move_limit.copy()
+        self._patch_far_penetration = np.array([limits[p.grid][1] for p in ordered])  # compiled distance test, m
         self._law_c = np.ascontiguousarray(self._law)
         self._order_i64 = self._order.astype(np.int64)
         self._rootid_i64 = self._rootid.astype(np.int64)
@@ -949,6 +943,25 @@ class ContactModel:
             stiffness_N_per_m=slope,
             damping_Ns_per_m=damping,
         )
+
+
+def culling_limits(*, grid: SignedDistanceGrid, margin_m: float | None) -> tuple[float, float]:
+    """The exact culling's limits for one grid (``ContactModel``, and the meniscus element lookups).
+
+    Returns:
+        move limit (cells): a set of samples is looked up in full again once a sample may have moved this far
+            (just under the margin, room for round-off in the bound); inf without culling.
+        far penetration (m): a sample whose penetration was below it then — farther than L × that move from the
+            surface, L the Lipschitz constant of the grid's trilinear field — cannot reach the surface before;
+            −inf (no distance test) without culling or when the grid is not ≈ √3-Lipschitz (masked nodes at the
+            large outside value).
+    """
+    if margin_m is None:
+        return float(np.inf), float(-np.inf)
+    move_cells = margin_m / grid.spacing_m * (1.0 - 1e-9) - 1e-6
+    lipschitz = grid.lipschitz_constant()
+    far = -(lipschitz * move_cells * grid.spacing_m + 1e-9) if lipschitz < 2.0 else -np.inf
+    return float(move_cells), float(far)
 
 
 def _check_patch(patch: ContactPatch, *, grids: Mapping[str, SignedDistanceGrid], nbody: int) -> None:

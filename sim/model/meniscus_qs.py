@@ -28,7 +28,7 @@ import scipy.sparse
 from numpy.typing import NDArray
 
 from sim.contact._lookup import GridTables, grid_tables, penetration
-from sim.contact.patches import DEFAULT_CULL_MARGIN_M
+from sim.contact.patches import DEFAULT_CULL_MARGIN_M, culling_limits
 from sim.contact.sdf import SignedDistanceGrid
 from sim.forces.contact_law import _contact_law_arrays
 from sim.model._qs_kernels import (
@@ -78,18 +78,10 @@ class ElementPatches:
 
     def __post_init__(self) -> None:
         self.tables = grid_tables(self.grid)  # shared fast trilinear tables (sim/contact/_lookup.py)
-        n = len(self.starts)
-        self.reference = np.full((n, 3, 4), np.nan)
-        lengths = np.linalg.norm(self.local_m, axis=1)
-        self.radius_m = np.array(
-            [lengths[a:b].max() for a, b in zip(self.starts, [*self.starts[1:], len(lengths)], strict=True)]
-        )
+        self.reference = np.full((len(self.starts), 3, 4), np.nan)
+        self.radius_m = np.maximum.reduceat(np.linalg.norm(self.local_m, axis=1), self.starts)
         self.candidate = np.ones(len(self.element), dtype=bool)
-        lipschitz = self.grid.lipschitz_constant()
-        margin_cells = self.cull_margin_m / self.grid.spacing_m
-        self.move_limit_cells = margin_cells * (1.0 - 1e-9) - 1e-6  # room for round-off in the bound
-        usable = lipschitz < 2.0
-        self.far_penetration_m = -(lipschitz * self.cull_margin_m + 1e-9) if usable else -np.inf
+        self.move_limit_cells, self.far_penetration_m = culling_limits(grid=self.grid, margin_m=self.cull_margin_m)
         self.bounds = np.append(self.starts, len(self.element)).astype(np.int64)
         self.local_m = np.ascontiguousarray(self.local_m, dtype=np.float64)
         self.shape = np.asarray(self.tables.shape, dtype=np.int64)
@@ -222,8 +214,7 @@ class QuasiStaticMenisci:
         k = self.link_stiffness
         nz = np.nonzero(k)
         self._band = max(int(np.max(np.abs(nz[0] - nz[1]))) if len(nz[0]) else 0, 11)
-        if self._band > 17:
-            raise ValueError(f"meniscus link matrix bandwidth {self._band} > 17: elements are not in chain order")
+        self._check_block_tridiagonal()
         tether = np.tile(np.r_[np.full(3, self.tether_N_per_m), np.full(3, self.tether_Nm_per_rad)], n)
         k = k + np.diag(tether)
         self._kl_sparse = scipy.sparse.csr_matrix(k)
@@ -277,7 +268,6 @@ class QuasiStaticMenisci:
         self._scratch_rot = np.zeros((n, 3, 3))
         self._scratch_gen = np.zeros((n, 6))
         self._factor_buffer = np.zeros((2 * n, 6, 6))  # block Cholesky factor (_qs_kernels.block_factor)
-        self._check_block_tridiagonal()
         self._factor_state = np.zeros(2, dtype=np.int64)
         self._lambda_buffer = np.zeros(1)
         self._settings_buffer = np.zeros(7)
@@ -293,7 +283,8 @@ class QuasiStaticMenisci:
         far_springs = [pair for pair in pairs if abs(pair[0] - pair[1]) > 1]
         if far_links.any() or far_springs:
             raise ValueError(
-                "meniscus links/springs must join chain neighbours (block-tridiagonal system); "
+                "meniscus links/springs must join chain neighbours (block-tridiagonal system: elements in chain "
+                "order); "
                 f"links beyond neighbours: {int(far_links.sum())}, springs: {far_springs}"
             )
 
