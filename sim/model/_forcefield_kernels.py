@@ -251,22 +251,15 @@ def menisci_forces(
 
 
 @njit(cache=True)
-def commit(
-    qfrc_passive: np.ndarray,
-    qpos: np.ndarray,
-    qvel: np.ndarray,
-    jnt_stiffness: np.ndarray,
-    dof_damping: np.ndarray,
-    qpos_spring: np.ndarray,
-    joint_ids: np.ndarray,
-    dof: np.ndarray,
-    qadr: np.ndarray,
-    k_diag: np.ndarray,
-    c_diag: np.ndarray,
-    enabled: bool,
-) -> None:
+def commit(qfrc_passive: np.ndarray, commit_tables: tuple[Any, ...], stabiliser: tuple[Any, ...]) -> None:
     """``ImplicitStabilizer.cancel_and_commit``: cancel MuJoCo's spring/damper forces of this step (set last step),
-    then set the bound for the next step; model arrays are written in place."""
+    then set the bound for the next step; model arrays are written in place.
+
+    commit_tables: (qpos, qvel, jnt_stiffness, dof_damping, qpos_spring, joint ids, dofs, qpos addresses);
+    stabiliser: as :func:`base_forces` takes it.
+    """
+    qpos, qvel, jnt_stiffness, dof_damping, qpos_spring, joint_ids, dof, qadr = commit_tables
+    enabled, k_diag, c_diag = stabiliser[0], stabiliser[2], stabiliser[3]
     for i in range(joint_ids.shape[0]):
         j = joint_ids[i]
         v = dof[i]
@@ -294,18 +287,13 @@ def knee_forces(
 ) -> int:
     """:func:`base_forces` then :func:`commit`: the whole callback of a knee without menisci, one dispatch.
 
-    commit_tables: (qpos, qvel, jnt_stiffness, dof_damping, qpos_spring, joint ids, dofs, qpos addresses).
     Returns the number of contact samples looked up.
     """
     looked_up = base_forces(
         data, external, ligaments, stabiliser, contact, cull, patch_terms, tension, contact_out, contact_wrench,
         followers,
     )  # fmt: skip
-    qpos, qvel, jnt_stiffness, dof_damping, qpos_spring, joint_ids, dof, qadr = commit_tables
-    commit(
-        data[10], qpos, qvel, jnt_stiffness, dof_damping, qpos_spring, joint_ids, dof, qadr, stabiliser[2],
-        stabiliser[3], stabiliser[0],
-    )  # fmt: skip
+    commit(data[10], commit_tables, stabiliser)
     return looked_up
 
 
@@ -348,11 +336,7 @@ def knee_forces_with_menisci(
         femur_wrench,
     )  # fmt: skip
     if status == 0:
-        qpos, qvel, jnt_stiffness, dof_damping, qpos_spring, joint_ids, dof, qadr = commit_tables
-        commit(
-            data[10], qpos, qvel, jnt_stiffness, dof_damping, qpos_spring, joint_ids, dof, qadr, stabiliser[2],
-            stabiliser[3], stabiliser[0],
-        )  # fmt: skip
+        commit(data[10], commit_tables, stabiliser)
     return looked_up, status, iterations, worst
 
 

@@ -347,21 +347,7 @@ class KneeForceField:
                 self._qs_iterations = int(iterations)
             else:  # the compiled solve failed: the Python one reports the error (or recovers), then the commit
                 qs_state = self._apply_menisci(m, d)
-                qpos, qvel, stiffness, damping, spring, joint_ids, dofs, qadr = self._commit_tables
-                commit(
-                    d.qfrc_passive,
-                    qpos,
-                    qvel,
-                    stiffness,
-                    damping,
-                    spring,
-                    joint_ids,
-                    dofs,
-                    qadr,
-                    stab._k_diag,
-                    stab._c_diag,
-                    stab.enabled,
-                )
+                commit(d.qfrc_passive, self._commit_tables, stab_tables)
         self.contact.record_external_evaluation(wrench=self._contact_wrench, looked_up=int(looked_up))
         self._pending = (self._tension_out, qs_state, tracked)
         self.evaluations += 1
