@@ -255,7 +255,7 @@ def _run_variant(
             stage=f"loading ({label})",
             progress_span=(span[0] + 0.1 * (span[1] - span[0]), span[1]),
         )
-    sampler.times_s -= t_start
+    sampler.time_origin_s = t_start
     return CompressionVariant(
         menisci=knee.knee.menisci,
         load_N=sampler.array("load_N"),

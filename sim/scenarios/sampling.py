@@ -49,7 +49,8 @@ class KneeSampler:
         self.knee = knee
         self.capacity = capacity
         self.count = 0
-        self._time_offset_s: FloatArray | float = 0.0
+        self.time_origin_s = 0.0
+        """Simulation time (s) that :attr:`times_s` counts from."""
         self._data: dict[str, list[Any]] = {}
         k = knee.knee
         self.qs = knee.menisci_qs.system if knee.menisci_qs is not None else None
@@ -136,14 +137,8 @@ class KneeSampler:
 
     @property
     def times_s(self) -> FloatArray:
-        """(T,) sample times, s (shifted by whatever was subtracted from this property)."""
-        raw = np.asarray(self._data.get("time", []), dtype=np.float64)
-        return raw - self._time_offset_s
-
-    @times_s.setter
-    def times_s(self, value: FloatArray) -> None:
-        raw = np.asarray(self._data.get("time", []), dtype=np.float64)
-        self._time_offset_s = raw - np.asarray(value, dtype=np.float64)
+        """(T,) sample times, s, counted from :attr:`time_origin_s`."""
+        return np.asarray(self._data.get("time", []), dtype=np.float64) - self.time_origin_s
 
     def _stack(self, name: str) -> FloatArray:
         return np.asarray(self._data[name], dtype=np.float64)
