@@ -172,27 +172,39 @@ def test_kernel_cache_is_flushed_when_a_dependency_changes(tmp_path: Path) -> No
     assert kernel._cache.flushes == 2
 
 
-@pytest.mark.parametrize("name", ["tf_medial_N", "medial_element_femur_N", "element_pos", "horn_N"])
-def test_sampler_derived_series_have_one_row_per_sample(
-    default_spec: KneeModelSpec, parametric_geometry: KneeGeometry, name: str
+def test_sampler_derived_series_equal_the_snapshots(
+    default_spec: KneeModelSpec, parametric_geometry: KneeGeometry
 ) -> None:
-    """The sampler keeps raw snapshots and derives series on request: one row per sample, finite."""
+    """The sampler keeps raw snapshots and derives its series at the end: TF force sums, element forces, horn
+    tensions and element poses (quaternion rotation) equal what the snapshots and rotation matrices give directly."""
     from sim.scenarios.sampling import KneeSampler
 
     knee = _knee(default_spec, parametric_geometry)
+    qs = knee.forces.menisci
+    assert qs is not None
     sampler = KneeSampler(knee=knee, capacity=10)
     m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
-    knee.forces.external_xfrc[knee.knee.tibia_body, 2] = 300.0
+    tib = knee.knee.tibia_body
+    knee.forces.external_xfrc[tib, 2] = 300.0
+    kinds = np.array([p.kind for p in knee.knee.patches])
+    chain = [e.chain_index for e in knee.knee.elements["medial"]]
+    horn = [qs.springs.names.index(n) for n in sampler.names["horn_N"]]
+    expected: dict[str, list[Any]] = {"tf_medial_N": [], "medial_element_femur_N": [], "horn_N": [], "element_pos": []}
     with knee.forces.installed():
         for _ in range(3):
             for _ in range(20):
                 mujoco.mj_step(m, d)
             sampler.sample(data=d, extra={})
-    series = sampler.array(name)
-    assert series.shape[0] == 3 and np.isfinite(series).all()
-    if name == "element_pos":  # element COMs in the world: within a few cm of the tibia origin
-        tibia = d.xpos[knee.knee.tibia_body]
-        assert np.linalg.norm(series[-1] - tibia, axis=1).max() < 0.06
+            snap = knee.forces.last
+            assert snap.contact is not None and snap.menisci is not None
+            expected["tf_medial_N"].append(snap.contact.force_N[kinds == "tf_medial"].sum())
+            expected["medial_element_femur_N"].append(snap.menisci.femur_force_N[chain])
+            expected["horn_N"].append(snap.menisci.spring_force_N[horn])
+            pos, _ = qs.element_poses(state=snap.menisci)
+            expected["element_pos"].append(pos @ d.xmat[tib].reshape(3, 3).T + d.xpos[tib])
+    assert np.max(expected["tf_medial_N"]) > 10.0
+    for name, values in expected.items():
+        np.testing.assert_allclose(sampler.array(name), np.array(values), rtol=0, atol=1e-12, err_msg=name)
 
 
 def test_culled_element_lookup_is_identical_to_the_full_lookup(
