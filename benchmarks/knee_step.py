@@ -4,7 +4,7 @@ Thesis §3.5: ADAMS needed 30 s of compute per simulated second for the tibio-me
 Target here: ≥ 4× real time (≤ 0.25 s wall per simulated second, ≥ 120× the thesis).
 Prints ratios measured in this one run; never used as a test gate (the machine is noisy).
 
-    .venv/bin/python benchmarks/knee_step.py [--spec SPEC.json] [--profile]
+    .venv/bin/python benchmarks/knee_step.py [--spec SPEC.json] [--repeats N] [--profile]
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import argparse
 import cProfile
 import io
 import json
+import os
 import pstats
 import time
 from collections.abc import Callable
@@ -27,6 +28,7 @@ from sim.model.forcefield import KneeForceField
 from sim.model.geometry_source import load_geometry
 from sim.model.knee import TIBIA_DOFS
 from sim.scenarios.compression import run
+from sim.simulate import SolverStats
 from sim.threads import single_blas_thread
 
 THESIS_COMPUTE_S_PER_SIM_S = 30.0
@@ -36,29 +38,45 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--spec", help="KneeModelSpec JSON (default: parametric knee)")
     parser.add_argument("--profile", action="store_true", help="print where the time goes")
-    parser.add_argument("--repeats", type=int, default=3, help="scenario runs to time (default 3)")
+    parser.add_argument("--repeats", type=int, default=5, help="scenario runs to time each way (default 5)")
     args = parser.parse_args()
     spec = KneeModelSpec.model_validate_json(Path(args.spec).read_text()) if args.spec else KneeModelSpec()
 
-    runs = []
-    for _ in range(args.repeats):  # the host's speed varies by tens of % from minute to minute: show each run
-        t0 = time.perf_counter()
-        result = run(spec, CompressionSpec(menisci="on"))
-        runs.append((result.variants[0].stats, time.perf_counter() - t0))
-    solver = runs[0][0]
+    # The host's speed varies by tens of % from minute to minute: show each run, and interleave the two ways of
+    # stepping (the compiled loop, the default; the passive callback from Python) so that their ratio is measured
+    # under the same conditions.
+    ways = {"compiled loop": "1", "Python callback": "0"}
+    runs: dict[str, list[tuple[SolverStats, float]]] = {way: [] for way in ways}
+    for _ in range(args.repeats):
+        for way, switch in ways.items():
+            os.environ["KNEESIM_NATIVE_STEPPING"] = switch
+            t0 = time.perf_counter()
+            result = run(spec, CompressionSpec(menisci="on"))
+            runs[way].append((result.variants[0].stats, time.perf_counter() - t0))
+    os.environ.pop("KNEESIM_NATIVE_STEPPING")
+    solver = runs["compiled loop"][0][0]
     print(f"model: {spec.name}; elements {spec.meniscus.medial.n_elements}+{spec.meniscus.lateral.n_elements}")
     print(f"dt {solver.timestep_s * 1e3:.2f} ms, integrator {solver.integrator}, steps {solver.steps}")
-    factors = []
-    for n, (stats, whole) in enumerate(runs, start=1):
-        wall_per_sim = stats.wall_time_s / stats.simulated_time_s
-        factors.append(1 / wall_per_sim)
+    medians = {}
+    for way, way_runs in runs.items():
+        factors = []
+        print(f"stepping by the {way}:")
+        for n, (stats, whole) in enumerate(way_runs, start=1):
+            wall_per_sim = stats.wall_time_s / stats.simulated_time_s
+            factors.append(1 / wall_per_sim)
+            print(
+                f"  run {n}: {stats.steps / stats.wall_time_s:,.0f} steps/s, {wall_per_sim:.3f} s wall per simulated "
+                f"s, real-time factor {1 / wall_per_sim:.2f}× (target ≥ 4×), vs thesis (ADAMS, 30 s/s) "
+                f"{THESIS_COMPUTE_S_PER_SIM_S / wall_per_sim:.0f}× faster (target ≥ 120×); whole scenario incl. "
+                f"geometry + model build {whole:.2f} s"
+            )
+        medians[way] = float(np.median(factors))
         print(
-            f"run {n}: {stats.steps / stats.wall_time_s:,.0f} steps/s, {wall_per_sim:.3f} s wall per simulated s, "
-            f"real-time factor {1 / wall_per_sim:.2f}× (target ≥ 4×), vs thesis (ADAMS, 30 s/s) "
-            f"{THESIS_COMPUTE_S_PER_SIM_S / wall_per_sim:.0f}× faster (target ≥ 120×); whole scenario incl. "
-            f"geometry + model build {whole:.2f} s"
+            f"  real-time factor: median {medians[way]:.2f}×, best {max(factors):.2f}×, worst {min(factors):.2f}× "
+            f"of {len(factors)} runs; median vs thesis {THESIS_COMPUTE_S_PER_SIM_S * medians[way]:.0f}×"
         )
-    print(f"real-time factor: median {np.median(factors):.2f}×, best {max(factors):.2f}× of {len(runs)} runs")
+    ratio = medians["compiled loop"] / medians["Python callback"]
+    print(f"compiled loop / Python callback (medians, this run): {ratio:.2f}×")
 
     # One step under load (600 N on the tibia), in this thread's CPU time (less sensitive to the other core's load
     # than wall time; medians of single steps): the whole step and the force callback, fused (one compiled call, the
@@ -86,6 +104,8 @@ def main() -> None:
         for _ in range(n):
             mujoco.mj_step(m, d)
         forces.fused = True
+        # The compiled loop (no Python per step), 10 steps a call as the compression scenario records.
+        loop_step = _median_time(lambda: forces.advance(data=d, steps=10), n // 10) / 10
     split = {key: round(value / n * 1e6, 1) for key, value in parts.items()}
     print(
         json.dumps(
@@ -94,6 +114,7 @@ def main() -> None:
                 "ntendon": m.ntendon,
                 "contact_patches": len(knee.knee.patches),
                 "contact_samples": knee.contact.sample_count,
+                "step_cpu_us_compiled_loop": round(loop_step * 1e6, 1),
                 "step_cpu_us": round(step * 1e6, 1),
                 "forces_callback_us": round(cb * 1e6, 1),
                 "mujoco_and_call_us": round((step - cb) * 1e6, 1),
@@ -102,7 +123,10 @@ def main() -> None:
             }
         )
     )
-    print(f"one step (CPU time of this thread): {step * 1e6:.0f} µs -> {1e-3 / step:.2f}× real time at dt 1 ms")
+    print(
+        f"one step (CPU time of this thread): compiled loop {loop_step * 1e6:.0f} µs -> {1e-3 / loop_step:.2f}× real "
+        f"time at dt 1 ms; mj_step with the fused callback {step * 1e6:.0f} µs -> {1e-3 / step:.2f}×"
+    )
     if args.profile:
         prof = cProfile.Profile(time.thread_time)
         with forces.installed():

@@ -5,13 +5,16 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 
 from sim.errors import Cancelled, SimulationDiverged
-from sim.scenarios.base import CancelledFn, ProgressFn
 from sim.threads import single_blas_thread
+
+if TYPE_CHECKING:  # the scenarios import this module: no import of theirs at run time
+    from sim.scenarios.base import CancelledFn, ProgressFn
 
 WARNING_NAMES = {i: mujoco.mjtWarning(i).name for i in range(int(mujoco.mjtWarning.mjNWARNING))}
 
@@ -93,6 +96,8 @@ def run_steps(
     n_steps: int,
     before_step: Callable[[int], None] | None = None,
     after_step: Callable[[int], None] | None = None,
+    advance: Callable[[int, int], None] | None = None,
+    chunk: int = 1,
     stats: SolverStats,
     progress: ProgressFn,
     cancelled: CancelledFn,
@@ -102,29 +107,60 @@ def run_steps(
 ) -> None:
     """Step ``n_steps`` times with warning/NaN checks; polls ``cancelled()`` and reports progress ~every 1 %.
 
-    before_step(i) sets inputs for step i (loads, controls); after_step(i) records outputs after it.
+    Per step: before_step(i) sets inputs for step i (loads, controls), ``mj_step``, after_step(i) records outputs
+    after it. With ``advance``, ``advance(start, count)`` takes steps start … start + count − 1 itself, inputs
+    included (e.g. ``KneeForceField.advance``, one compiled loop), in chunks of ``chunk`` steps; after_step(i) then
+    runs after each chunk with i its last step, and the state is checked after every chunk.
     """
     t0 = time.perf_counter()
     report_every = max(1, n_steps // 100)
-    lo, hi = progress_span
-    i = -1
+    span = progress_span
+    done = 0
     try:
         with single_blas_thread():  # the per-step banded solves are faster on one thread (sim/threads.py)
-            for i in range(n_steps):
-                if before_step is not None:
-                    before_step(i)
-                mujoco.mj_step(model, data)
-                if after_step is not None:
-                    after_step(i)
-                if i % check_every == 0:
+            if advance is None:
+                for i in range(n_steps):
+                    if before_step is not None:
+                        before_step(i)
+                    mujoco.mj_step(model, data)
+                    done = i + 1
+                    if after_step is not None:
+                        after_step(i)
+                    if i % check_every == 0:
+                        check_state(model, data)
+                    if i % report_every == 0:
+                        _poll(i, n_steps, data=data, cancelled=cancelled, progress=progress, stage=stage, span=span)
+            else:
+                if chunk < 1:
+                    raise ValueError(f"chunk must be at least 1 step, not {chunk}")
+                while done < n_steps:
+                    count = min(chunk, n_steps - done)
+                    advance(done, count)
+                    done += count
+                    if after_step is not None:
+                        after_step(done - 1)
                     check_state(model, data)
-                if i % report_every == 0:
-                    if cancelled():
-                        raise Cancelled(f"cancelled at t = {data.time:.3f} s during {stage}")
-                    progress(lo + (hi - lo) * i / n_steps, stage)
+                    if (done - count) // report_every != done // report_every:
+                        _poll(done, n_steps, data=data, cancelled=cancelled, progress=progress, stage=stage, span=span)
         check_state(model, data)
     finally:
-        stats.steps += i + 1
+        stats.steps += done
         stats.wall_time_s += time.perf_counter() - t0
         stats.simulated_time_s = float(data.time)
         stats.warnings = warning_counts(data)
+
+
+def _poll(
+    i: int,
+    n_steps: int,
+    *,
+    data: mujoco.MjData,
+    cancelled: CancelledFn,
+    progress: ProgressFn,
+    stage: str,
+    span: tuple[float, float],
+) -> None:
+    """Raise Cancelled when asked to; report progress at step i of n_steps."""
+    if cancelled():
+        raise Cancelled(f"cancelled at t = {data.time:.3f} s during {stage}")
+    progress(span[0] + (span[1] - span[0]) * i / n_steps, stage)

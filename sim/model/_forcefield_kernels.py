@@ -26,7 +26,7 @@ from sim.kernel_cache import refresh_if_sources_changed
 from sim.model._qs_kernels import chord_step, evaluate, levenberg_marquardt
 from sim.model._stabilizer_kernels import _accumulate, add_point_terms
 
-__all__ = ["base_forces", "commit", "knee_forces", "knee_forces_with_menisci", "menisci_forces"]
+__all__ = ["KERNEL_SOURCES", "base_forces", "commit", "knee_forces", "knee_forces_with_menisci", "menisci_forces"]
 
 
 @njit(cache=True)
@@ -340,14 +340,17 @@ def knee_forces_with_menisci(
     return looked_up, status, iterations, worst
 
 
+KERNEL_SOURCES = (
+    Path(__file__),
+    Path(_contact_kernels.__file__ or ""),
+    Path(_ligament_kernels.__file__ or ""),
+    Path(_qs_kernels.__file__ or ""),
+    Path(_stabilizer_kernels.__file__ or ""),
+)
+"""Every source file the kernels of this module compile in (for callers' cache guards)."""
+
 refresh_if_sources_changed(
     kernels=[base_forces, menisci_forces, commit, knee_forces, knee_forces_with_menisci],
-    sources=[
-        Path(__file__),
-        Path(_contact_kernels.__file__ or ""),
-        Path(_ligament_kernels.__file__ or ""),
-        Path(_qs_kernels.__file__ or ""),
-        Path(_stabilizer_kernels.__file__ or ""),
-    ],
+    sources=list(KERNEL_SOURCES),
     name="forcefield_kernels",
 )

@@ -19,9 +19,18 @@ from numpy.typing import NDArray
 from sim.contact.patches import ContactModel, ContactResult
 from sim.forces.ligament import LigamentBinder
 from sim.model._forcefield_kernels import commit, knee_forces, knee_forces_with_menisci
+from sim.model._stepping_kernels import (
+    STOP_MENISCI,
+    STOP_UNHEALTHY,
+    advance_knee,
+    advance_knee_with_menisci,
+    finish_step,
+    healthy,
+)
 from sim.model.knee import KneeModel
 from sim.model.meniscus_qs import MeniscusState, QuasiStaticMenisci
 from sim.model.stabilizer import ImplicitStabilizer, point_jacobian_rows
+from sim.mujoco_native import native_stepping
 from sim.vectors import cross
 
 FloatArray = NDArray[np.float64]
@@ -291,66 +300,153 @@ class KneeForceField:
             self._views_of = d
         return self._views
 
-    def _call_fused(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
-        """The callback in one compiled call; an out-of-balance meniscus step falls back to the full iteration."""
-        assert self.contact is not None
-        data = self._data_views(d)
+    def _stabiliser_tables(self) -> tuple[Any, ...]:
+        """(enabled, weight, k_diag, c_diag, is_hinge) of the stabiliser, as the fused kernels take them."""
         stab = self.stabilizer
-        stab_tables = (stab.enabled, stab._weight, stab._k_diag, stab._c_diag, stab._is_hinge)
+        return (stab.enabled, stab._weight, stab._k_diag, stab._c_diag, stab._is_hinge)
+
+    def _fused_arguments(self, d: mujoco.MjData) -> tuple[Any, ...]:
+        """The arguments of ``knee_forces`` (no menisci) or ``knee_forces_with_menisci`` for data ``d``."""
+        assert self.contact is not None
+        base = (
+            self._data_views(d),
+            self.external_xfrc,
+            self._lig_tables,
+            self._stabiliser_tables(),
+            self._contact_tables,
+            self.contact.culls,
+            self._patch_terms,
+            self._tension_out,
+            self._contact_out,
+            self._contact_wrench,
+            self._commit_tables,
+            (self.follower_body, self.follower_point_local_m, self.follower_force_local_N),
+        )
+        if self.menisci is None:
+            return base
+        qs = self.menisci
+        return (
+            *base,
+            self._bodies,
+            qs.tracking_tables(),
+            self._qs_terms,
+            qs.u,
+            self._qs_u_reported,
+            self._qs_femur_out,
+            self._qs_tibia_out,
+            self._qs_spring_out,
+            self._qs_scratch,
+            self._qs_femur_wrench,
+        )
+
+    def _book_fused(
+        self,
+        m: mujoco.MjModel,
+        d: mujoco.MjData,
+        *,
+        looked_up: int,
+        status: int = 0,
+        iterations: int = 1,
+        residual: float = 0.0,
+        evaluations: int = 1,
+    ) -> None:
+        """Book the last of ``evaluations`` fused evaluations; with a failed compiled meniscus solve (status ≠ 0)
+        finish its step's forces in Python (the solve raises the solver's error or recovers; then the commit)."""
+        assert self.contact is not None
         qs_state: MeniscusState | None = None
         tracked = False
-        if self.menisci is None:
-            looked_up = knee_forces(
-                data,
-                self.external_xfrc,
-                self._lig_tables,
-                stab_tables,
-                self._contact_tables,
-                self.contact.culls,
-                self._patch_terms,
-                self._tension_out,
-                self._contact_out,
-                self._contact_wrench,
-                self._commit_tables,
-                (self.follower_body, self.follower_point_local_m, self.follower_force_local_N),
-            )
-        else:
-            qs = self.menisci
-            looked_up, status, iterations, residual = knee_forces_with_menisci(
-                data,
-                self.external_xfrc,
-                self._lig_tables,
-                stab_tables,
-                self._contact_tables,
-                self.contact.culls,
-                self._patch_terms,
-                self._tension_out,
-                self._contact_out,
-                self._contact_wrench,
-                self._commit_tables,
-                (self.follower_body, self.follower_point_local_m, self.follower_force_local_N),
-                self._bodies,
-                qs.tracking_tables(),
-                self._qs_terms,
-                qs.u,
-                self._qs_u_reported,
-                self._qs_femur_out,
-                self._qs_tibia_out,
-                self._qs_spring_out,
-                self._qs_scratch,
-                self._qs_femur_wrench,
-            )
-            qs.after_tracking()
+        if self.menisci is not None:
+            self.menisci.after_tracking()
             if status == 0:
                 tracked = True
                 self._qs_residual = float(residual)
                 self._qs_iterations = int(iterations)
-            else:  # the compiled solve failed: the Python one reports the error (or recovers), then the commit
+            else:
                 qs_state = self._apply_menisci(m, d)
-                commit(d.qfrc_passive, self._commit_tables, stab_tables)
+                commit(d.qfrc_passive, self._commit_tables, self._stabiliser_tables())
         self.contact.record_external_evaluation(wrench=self._contact_wrench, looked_up=int(looked_up))
         self._pending = (self._tension_out, qs_state, tracked)
-        self.evaluations += 1
+        self.evaluations += evaluations
+
+    def _call_fused(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """The callback in one compiled call; an out-of-balance meniscus step falls back to the full iteration."""
+        args = self._fused_arguments(d)
+        if self.menisci is None:
+            self._book_fused(m, d, looked_up=knee_forces(*args))
+            return
+        looked_up, status, iterations, residual = knee_forces_with_menisci(*args)
+        self._book_fused(m, d, looked_up=looked_up, status=status, iterations=iterations, residual=residual)
+
+    def advance(self, *, data: mujoco.MjData, steps: int, follower_forces: FloatArray | None = None) -> None:
+        """Take ``steps`` MuJoCo steps of ``data`` with these forces.
+
+        Args:
+            data: the state, advanced in place (of this field's model).
+            steps: how many steps.
+            follower_forces: (steps, K, 3) forces of the K follower loads in each step, N, body frames
+                (:meth:`add_follower_load`); None keeps ``follower_force_local_N`` as it is.
+
+        When fused, the steps run in one compiled loop (``mj_step1`` → forces → ``mj_fwdVelocity`` → ``mj_step2``,
+        no Python per step: ``sim.model._stepping_kernels`` says why the velocity stage runs twice), which leaves
+        the loop early on a MuJoCo warning or a non-finite state (the caller's checks then diagnose it); otherwise
+        ``mj_step`` with the callback installed. Both give the same trajectory (tested). Any installed passive
+        callback is restored afterwards. ``steps=0`` takes no step but loads the compiled loop (from numba's disk
+        cache, ~0.1 s), so that a timed run that follows does not pay for it.
+        """
+        k = len(self.follower_body)
+        if follower_forces is None:
+            schedule = np.zeros((0, k, 3))
+        else:
+            schedule = np.ascontiguousarray(follower_forces, dtype=np.float64)
+            if schedule.shape != (steps, k, 3):
+                raise ValueError(f"follower_forces must have shape {(steps, k, 3)}, not {schedule.shape}")
+        native = native_stepping() if self.fused else None
+        if native is None:
+            with self.installed():
+                for i in range(steps):
+                    if schedule.shape[0]:
+                        self.follower_force_local_N[:] = schedule[i]
+                    mujoco.mj_step(self.model, data)
+            return
+        m = self.model
+        addresses = (native.step1, native.fwd_velocity, native.step2, int(m._address), int(data._address))
+        watch = (data.qpos, data.qvel, data.warning.number, np.zeros(m.nv))
+        previous = mujoco.get_mjcb_passive()
+        mujoco.set_mjcb_passive(None)
+        try:
+            done = 0
+            while True:  # at least one call: ``steps=0`` loads the compiled loop (e.g. before a timed run)
+                args = self._fused_arguments(data)
+                if self.menisci is None:
+                    n, stop, looked_up = advance_knee(addresses, steps - done, schedule[done:], watch, args)
+                    status, iterations, residual = 0, 1, 0.0
+                else:
+                    n, stop, looked_up, status, iterations, residual = advance_knee_with_menisci(
+                        addresses, steps - done, schedule[done:], watch, args
+                    )
+                done += n
+                half_taken = stop == STOP_MENISCI
+                if n or half_taken:
+                    self._book_fused(
+                        m,
+                        data,
+                        looked_up=looked_up,
+                        status=status,
+                        iterations=iterations,
+                        residual=residual,
+                        evaluations=n + int(half_taken),
+                    )
+                if half_taken:  # the Python solve finished the forces of step ``done``: its second half
+                    finish_step(*addresses[1:], data.qfrc_passive, watch[3])
+                    done += 1
+                    if not healthy(data.qpos, data.qvel, data.warning.number):
+                        return
+                elif stop == STOP_UNHEALTHY:
+                    return
+                if done >= steps:
+                    return
+        finally:
+            mujoco.set_mjcb_passive(previous)
 
     def __call__(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         """The passive callback body."""

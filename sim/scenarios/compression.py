@@ -210,21 +210,31 @@ def _run_variant(
     # Axial compressive load along the tibia's long axis (+z of the tibia frame) at the load point: a follower load
     # of the force field (applied inside the compiled callback, with its moment about the tibia's COM).
     load = field_.add_follower_load(body=tibia, point_local_m=load_point_local)
-    axial = field_.follower_force_local_N[load]
+    followers = field_.follower_force_local_N
 
-    def apply_load(_: int) -> None:
-        axial[2] = load_now[0]
+    def settle(_: int, count: int) -> None:
+        followers[load] = (0.0, 0.0, load_now[0])
+        field_.advance(data=d, steps=count)
+
+    def ramp(start: int, count: int) -> None:
+        # Step i carries peak · (i + 1) / n_ramp: the load rises every step, not once per chunk.
+        schedule = np.repeat(followers[None], count, axis=0)
+        schedule[:, load, 2] = scenario.peak_load_N * np.minimum(1.0, np.arange(start + 1, start + count + 1) / n_ramp)
+        field_.advance(data=d, steps=count, follower_forces=schedule)
+        load_now[0] = float(schedule[-1, load, 2])
 
     def point_of_load() -> FloatArray:
         return np.asarray(d.xpos[tibia] + d.xmat[tibia].reshape(3, 3) @ load_point_local)
 
     with field_.installed():
         mujoco.mj_forward(m, d)  # primes the stabiliser for the first step
+        field_.advance(data=d, steps=0)  # loads the compiled stepping loop before the timed steps
         run_steps(
             model=m,
             data=d,
             n_steps=n_settle,
-            before_step=apply_load,
+            advance=settle,
+            chunk=20,
             stats=stats,
             progress=progress,
             cancelled=cancelled,
@@ -235,19 +245,17 @@ def _run_variant(
         t_start = float(d.time)
         sampler.sample(data=d, extra={"load_point_m": start, "load_N": 0.0})
 
-        def ramp(i: int) -> None:
-            load_now[0] = scenario.peak_load_N * min(1.0, (i + 1) / n_ramp)
-            apply_load(i)
-
         def record(i: int) -> None:
             if (i + 1) % every == 0 or i == n_ramp - 1:
                 sampler.sample(data=d, extra={"load_point_m": point_of_load(), "load_N": load_now[0]})
 
+        # One compiled loop per record interval (KneeForceField.advance); the samples fall on chunk ends.
         run_steps(
             model=m,
             data=d,
             n_steps=n_ramp,
-            before_step=ramp,
+            advance=ramp,
+            chunk=every,
             after_step=record,
             stats=stats,
             progress=progress,
