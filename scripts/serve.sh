@@ -10,6 +10,6 @@ fi
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -c docker/constraints.txt -e .
 export RERUN_ANALYTICS=0 MPLBACKEND=Agg
-# Compile and cache the numba kernels once (~15 s cold, ~4 s when cached) so no job or test pays for it.
+# Compile and cache the numba kernels once (~110 s cold, a few s when cached) so no job or test pays for it.
 .venv/bin/python -m sim.warmup
 exec .venv/bin/kneesim serve "$@"

@@ -21,7 +21,7 @@ if [ ${#need[@]} -gt 0 ]; then
   fi
 fi
 export RERUN_ANALYTICS=0 MPLBACKEND=Agg
-# Compile and cache the numba kernels once (~15 s cold, ~4 s when cached) so no job or test pays for it.
+# Compile and cache the numba kernels once (~110 s cold, a few s when cached) so no job or test pays for it.
 .venv/bin/python -m sim.warmup
 .venv/bin/ruff check .
 .venv/bin/mypy

@@ -8,10 +8,11 @@ worker for the second core.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController, threadpool_limits
 
 __all__ = ["limit_blas_threads", "single_blas_thread"]
 
@@ -21,8 +22,20 @@ def limit_blas_threads() -> None:
     threadpool_limits(limits=1, user_api="blas")
 
 
+_found: list[tuple[int, ThreadpoolController]] = []
+
+
+def _controller() -> ThreadpoolController:
+    """The process's thread pools (the search of the loaded libraries takes ~5 ms, *measured*: every stepping run
+    paid it), searched again only after new modules were imported (which is how a new BLAS library gets loaded)."""
+    imported = len(sys.modules)
+    if not _found or _found[0][0] != imported:
+        _found[:] = [(imported, ThreadpoolController())]
+    return _found[0][1]
+
+
 @contextmanager
 def single_blas_thread() -> Iterator[None]:
     """BLAS limited to one thread inside the block, restored afterwards."""
-    with threadpool_limits(limits=1, user_api="blas"):
+    with _controller().limit(limits=1, user_api="blas"):
         yield

@@ -1,6 +1,6 @@
 """Compile (and cache on disk) the numba kernels ahead of the first job: ``python -m sim.warmup``.
 
-The first call of each kernel compiles it (~80 s in all on this machine, *measured*: the fused force callback is
+The first call of each kernel compiles it (~110 s in all on this machine, *measured*: the fused force callback is
 one large function); with ``cache=True`` later processes load the machine code in ~2–3 s. Images and CI run this
 once after installing, so no job pays for compilation. It runs 20 ms of the compression case on the built-in
 parametric knee with and without menisci, so the kernels are compiled for exactly the argument types the
