@@ -401,15 +401,17 @@ class KneeForceField:
             if schedule.shape != (steps, k, 3):
                 raise ValueError(f"follower_forces must have shape {(steps, k, 3)}, not {schedule.shape}")
         native = native_stepping() if self.fused else None
-        if native is None:
+        m = self.model
+        # The C pointers of the model and data (the bindings' ``_address``; without it, step from Python).
+        model_pointer, data_pointer = getattr(m, "_address", None), getattr(data, "_address", None)
+        if native is None or model_pointer is None or data_pointer is None:
             with self.installed():
                 for i in range(steps):
                     if schedule.shape[0]:
                         self.follower_force_local_N[:] = schedule[i]
                     mujoco.mj_step(self.model, data)
             return
-        m = self.model
-        addresses = (native.step1, native.fwd_velocity, native.step2, int(m._address), int(data._address))
+        addresses = (native.step1, native.fwd_velocity, native.step2, int(model_pointer), int(data_pointer))
         watch = (data.qpos, data.qvel, data.warning.number, np.zeros(m.nv))
         previous = mujoco.get_mjcb_passive()
         mujoco.set_mjcb_passive(None)

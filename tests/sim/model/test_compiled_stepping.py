@@ -181,3 +181,43 @@ def test_run_steps_in_chunks_calls_after_step_at_chunk_ends_and_polls_cancel() -
     with pytest.raises(Cancelled):
         run_steps(n_steps=1000, advance=advance, chunk=10, cancelled=lambda: True, **kwargs)
     assert stats.steps == 95 + 10  # one chunk, then the poll saw the request
+
+
+def _steps(knee: AssembledKnee, d: mujoco.MjData, start: int, stop: int, *, loop: bool) -> None:
+    """Steps start … stop − 1 of the schedule, by the compiled loop or by mj_step with the callback."""
+    schedule = _schedule()
+    if loop:
+        knee.forces.advance(data=d, steps=stop - start, follower_forces=schedule[start:stop])
+        return
+    for step in range(start, stop):
+        knee.forces.follower_force_local_N[:] = schedule[step]
+        mujoco.mj_step(knee.knee.model, d)
+
+
+def _fail_menisci_after_50_steps(knee: AssembledKnee, *, loop: bool) -> tuple[str, float]:
+    """50 loaded steps, then the link matrix the compiled factorisation reads is made negative definite: the
+    compiled solve fails (status 2) at the next refactorisation and the Python solve takes over, which raises.
+    Returns (the error's message, the time it was raised at)."""
+    m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
+    forces = knee.forces
+    assert forces.menisci is not None
+    with forces.installed():
+        mujoco.mj_forward(m, d)
+        _steps(knee, d, 0, 50, loop=loop)
+        forces.menisci._kl_banded *= -1.0
+        with pytest.raises(np.linalg.LinAlgError) as caught:
+            _steps(knee, d, 50, 100, loop=loop)
+        assert mujoco.get_mjcb_passive() is forces  # restored after the error too
+    return str(caught.value), float(d.time)
+
+
+@needs_native
+def test_a_failed_compiled_meniscus_solve_is_finished_in_python_as_in_the_callback(
+    default_spec: KneeModelSpec, parametric_geometry: KneeGeometry
+) -> None:
+    """The loop's half-taken step (STOP_MENISCI) goes to the Python solve, which reports the same error at the same
+    step as with the callback; the loop does not run on."""
+    slow = _fail_menisci_after_50_steps(_knee(default_spec, parametric_geometry, menisci=True), loop=False)
+    fast = _fail_menisci_after_50_steps(_knee(default_spec, parametric_geometry, menisci=True), loop=True)
+    assert "not positive definite" in fast[0]
+    assert fast == slow
