@@ -64,37 +64,38 @@ def _snapshot(knee: AssembledKnee, d: mujoco.MjData) -> dict[str, Any]:
     return out
 
 
-def _by_callback(knee: AssembledKnee) -> list[dict[str, Any]]:
+def _run(knee: AssembledKnee, *, loop: bool) -> list[dict[str, Any]]:
+    """The schedule in chunks of CHUNK steps (by the compiled loop or by mj_step with the callback), the menisci
+    kicked at KICK_AT; a snapshot after every chunk."""
     m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
-    forces, schedule, out = knee.forces, _schedule(), []
-    with forces.installed():
-        mujoco.mj_forward(m, d)
-        for step in range(STEPS):
-            if step == KICK_AT:
-                _kick(knee)
-            forces.follower_force_local_N[:] = schedule[step]
-            mujoco.mj_step(m, d)
-            if step == KICK_AT and forces.menisci is not None:
-                menisci = forces.last.menisci
-                assert menisci is not None and menisci.iterations > 1  # the kicked step iterated
-            if (step + 1) % CHUNK == 0:
-                out.append(_snapshot(knee, d))
-    return out
-
-
-def _by_compiled_loop(knee: AssembledKnee) -> list[dict[str, Any]]:
-    m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
-    forces, schedule, out = knee.forces, _schedule(), []
+    forces, out = knee.forces, []
     with forces.installed():
         mujoco.mj_forward(m, d)
         for start in range(0, STEPS, CHUNK):
+            first = start
             if start == KICK_AT:
                 _kick(knee)
-            forces.advance(data=d, steps=CHUNK, follower_forces=schedule[start : start + CHUNK])
+                if not loop and forces.menisci is not None:  # the kicked step, alone: it took the iterating branch
+                    _steps(knee, d, start, start + 1, loop=False)
+                    menisci = forces.last.menisci
+                    assert menisci is not None and menisci.iterations > 1
+                    first = start + 1
+            _steps(knee, d, first, start + CHUNK, loop=loop)
             out.append(_snapshot(knee, d))
-        assert mujoco.get_mjcb_passive() is forces  # the callback is back in place after each call
+        assert mujoco.get_mjcb_passive() is forces  # the callback is back in place after each loop
     assert forces.evaluations == STEPS + 1  # the priming forward + one evaluation per step
     return out
+
+
+def _steps(knee: AssembledKnee, d: mujoco.MjData, start: int, stop: int, *, loop: bool) -> None:
+    """Steps start … stop − 1 of the schedule, by the compiled loop or by mj_step with the callback."""
+    schedule = _schedule()
+    if loop:
+        knee.forces.advance(data=d, steps=stop - start, follower_forces=schedule[start:stop])
+        return
+    for step in range(start, stop):
+        knee.forces.follower_force_local_N[:] = schedule[step]
+        mujoco.mj_step(knee.knee.model, d)
 
 
 needs_native = pytest.mark.skipif(native_stepping() is None, reason="MuJoCo's library not found among the loaded")
@@ -108,8 +109,8 @@ def test_compiled_loop_is_the_callback_trajectory_bit_for_bit(
     """mj_step1 → fused kernels → mj_fwdVelocity → mj_step2 in one compiled loop equals mj_step with the fused
     passive callback exactly (states, contact, ligament and element forces), through a follower-load ramp and a
     step that knocks the menisci out of balance (the Levenberg–Marquardt branch inside the loop)."""
-    slow = _by_callback(_knee(default_spec, parametric_geometry, menisci=menisci))
-    fast = _by_compiled_loop(_knee(default_spec, parametric_geometry, menisci=menisci))
+    slow = _run(_knee(default_spec, parametric_geometry, menisci=menisci), loop=False)
+    fast = _run(_knee(default_spec, parametric_geometry, menisci=menisci), loop=True)
     assert slow[-1]["tf"].max() > 50.0  # the cartilage carries the load
     if menisci:  # the kicked step iterated in the callback run (checked there): the loop must have too to match
         assert slow[-1]["femur"].max() > 0.0
@@ -126,8 +127,8 @@ def test_compiled_loop_without_native_entry_points_steps_from_python(
     """KNEESIM_NATIVE_STEPPING=0: advance() steps with mj_step and the callback, and gives the same trajectory."""
     monkeypatch.setenv("KNEESIM_NATIVE_STEPPING", "0")
     assert native_stepping() is None
-    slow = _by_callback(_knee(default_spec, parametric_geometry, menisci=False))
-    fast = _by_compiled_loop(_knee(default_spec, parametric_geometry, menisci=False))
+    slow = _run(_knee(default_spec, parametric_geometry, menisci=False), loop=False)
+    fast = _run(_knee(default_spec, parametric_geometry, menisci=False), loop=True)
     np.testing.assert_array_equal(fast[-1]["qpos"], slow[-1]["qpos"])
 
 
@@ -181,17 +182,6 @@ def test_run_steps_in_chunks_calls_after_step_at_chunk_ends_and_polls_cancel() -
     with pytest.raises(Cancelled):
         run_steps(n_steps=1000, advance=advance, chunk=10, cancelled=lambda: True, **kwargs)
     assert stats.steps == 95 + 10  # one chunk, then the poll saw the request
-
-
-def _steps(knee: AssembledKnee, d: mujoco.MjData, start: int, stop: int, *, loop: bool) -> None:
-    """Steps start … stop − 1 of the schedule, by the compiled loop or by mj_step with the callback."""
-    schedule = _schedule()
-    if loop:
-        knee.forces.advance(data=d, steps=stop - start, follower_forces=schedule[start:stop])
-        return
-    for step in range(start, stop):
-        knee.forces.follower_force_local_N[:] = schedule[step]
-        mujoco.mj_step(knee.knee.model, d)
 
 
 def _fail_menisci_after_50_steps(knee: AssembledKnee, *, loop: bool) -> tuple[str, float]:
