@@ -94,73 +94,43 @@ def run_steps(
     model: mujoco.MjModel,
     data: mujoco.MjData,
     n_steps: int,
-    before_step: Callable[[int], None] | None = None,
-    after_step: Callable[[int], None] | None = None,
-    advance: Callable[[int, int], None] | None = None,
+    advance: Callable[[int, int], None],
     chunk: int = 1,
+    after_step: Callable[[int], None] | None = None,
     stats: SolverStats,
     progress: ProgressFn,
     cancelled: CancelledFn,
     stage: str,
     progress_span: tuple[float, float] = (0.0, 1.0),
-    check_every: int = 20,
 ) -> None:
-    """Step ``n_steps`` times with warning/NaN checks; polls ``cancelled()`` and reports progress ~every 1 %.
+    """Step ``n_steps`` times in chunks of ``chunk`` steps, with warning/NaN checks after every chunk; polls
+    ``cancelled()`` and reports progress ~every 1 %.
 
-    Per step: before_step(i) sets inputs for step i (loads, controls), ``mj_step``, after_step(i) records outputs
-    after it. With ``advance``, ``advance(start, count)`` takes steps start … start + count − 1 itself, inputs
-    included (e.g. ``KneeForceField.advance``, one compiled loop), in chunks of ``chunk`` steps; after_step(i) then
-    runs after each chunk with i its last step, and the state is checked after every chunk.
+    ``advance(start, count)`` takes steps start … start + count − 1, inputs included (e.g.
+    ``KneeForceField.advance``, one compiled loop); after_step(i) records outputs after each chunk, i its last step.
     """
+    if chunk < 1:
+        raise ValueError(f"chunk must be at least 1 step, not {chunk}")
     t0 = time.perf_counter()
     report_every = max(1, n_steps // 100)
-    span = progress_span
+    lo, hi = progress_span
     done = 0
     try:
         with single_blas_thread():  # the per-step banded solves are faster on one thread (sim/threads.py)
-            if advance is None:
-                for i in range(n_steps):
-                    if before_step is not None:
-                        before_step(i)
-                    mujoco.mj_step(model, data)
-                    done = i + 1
-                    if after_step is not None:
-                        after_step(i)
-                    if i % check_every == 0:
-                        check_state(model, data)
-                    if i % report_every == 0:
-                        _poll(i, n_steps, data=data, cancelled=cancelled, progress=progress, stage=stage, span=span)
-            else:
-                if chunk < 1:
-                    raise ValueError(f"chunk must be at least 1 step, not {chunk}")
-                while done < n_steps:
-                    count = min(chunk, n_steps - done)
-                    advance(done, count)
-                    done += count
-                    if after_step is not None:
-                        after_step(done - 1)
-                    check_state(model, data)
-                    if (done - count) // report_every != done // report_every:
-                        _poll(done, n_steps, data=data, cancelled=cancelled, progress=progress, stage=stage, span=span)
+            while done < n_steps:
+                count = min(chunk, n_steps - done)
+                advance(done, count)
+                done += count
+                if after_step is not None:
+                    after_step(done - 1)
+                check_state(model, data)
+                if (done - count) // report_every != done // report_every:
+                    if cancelled():
+                        raise Cancelled(f"cancelled at t = {data.time:.3f} s during {stage}")
+                    progress(lo + (hi - lo) * done / n_steps, stage)
         check_state(model, data)
     finally:
         stats.steps += done
         stats.wall_time_s += time.perf_counter() - t0
         stats.simulated_time_s = float(data.time)
         stats.warnings = warning_counts(data)
-
-
-def _poll(
-    i: int,
-    n_steps: int,
-    *,
-    data: mujoco.MjData,
-    cancelled: CancelledFn,
-    progress: ProgressFn,
-    stage: str,
-    span: tuple[float, float],
-) -> None:
-    """Raise Cancelled when asked to; report progress at step i of n_steps."""
-    if cancelled():
-        raise Cancelled(f"cancelled at t = {data.time:.3f} s during {stage}")
-    progress(span[0] + (span[1] - span[0]) * i / n_steps, stage)
