@@ -129,8 +129,8 @@ def base_forces(
 @njit(cache=True)
 def menisci_forces(
     data: tuple[Any, ...],
-    bodies: np.ndarray,
     stabiliser: tuple[Any, ...],
+    bodies: np.ndarray,
     qs: tuple[Any, ...],
     qs_terms: tuple[Any, ...],
     u: np.ndarray,
@@ -271,72 +271,30 @@ def commit(qfrc_passive: np.ndarray, commit_tables: tuple[Any, ...], stabiliser:
 
 
 @njit(cache=True)
-def knee_forces(
-    data: tuple[Any, ...],
-    external: np.ndarray,
-    ligaments: tuple[Any, ...],
-    stabiliser: tuple[Any, ...],
-    contact: tuple[Any, ...],
-    cull: bool,
-    patch_terms: tuple[Any, ...],
-    tension: np.ndarray,
-    contact_out: np.ndarray,
-    contact_wrench: np.ndarray,
-    commit_tables: tuple[Any, ...],
-    followers: tuple[Any, ...],
-) -> int:
+def knee_forces(base: tuple[Any, ...], commit_tables: tuple[Any, ...]) -> int:
     """:func:`base_forces` then :func:`commit`: the whole callback of a knee without menisci, one dispatch.
 
-    Returns the number of contact samples looked up.
+    ``base``: the arguments of :func:`base_forces`, in its order. Returns the number of contact samples looked up.
     """
-    looked_up = base_forces(
-        data, external, ligaments, stabiliser, contact, cull, patch_terms, tension, contact_out, contact_wrench,
-        followers,
-    )  # fmt: skip
-    commit(data[10], commit_tables, stabiliser)
+    looked_up = base_forces(*base)
+    commit(base[0][10], commit_tables, base[3])
     return looked_up
 
 
 @njit(cache=True)
 def knee_forces_with_menisci(
-    data: tuple[Any, ...],
-    external: np.ndarray,
-    ligaments: tuple[Any, ...],
-    stabiliser: tuple[Any, ...],
-    contact: tuple[Any, ...],
-    cull: bool,
-    patch_terms: tuple[Any, ...],
-    tension: np.ndarray,
-    contact_out: np.ndarray,
-    contact_wrench: np.ndarray,
-    commit_tables: tuple[Any, ...],
-    followers: tuple[Any, ...],
-    bodies: np.ndarray,
-    qs: tuple[Any, ...],
-    qs_terms: tuple[Any, ...],
-    u: np.ndarray,
-    u_reported: np.ndarray,
-    femur_out: tuple[Any, ...],
-    tibia_out: tuple[Any, ...],
-    spring_out: tuple[Any, ...],
-    scratch: tuple[Any, ...],
-    femur_wrench: np.ndarray,
+    base: tuple[Any, ...], commit_tables: tuple[Any, ...], menisci: tuple[Any, ...]
 ) -> tuple[int, int, int, float]:
     """:func:`base_forces`, :func:`menisci_forces` and, when the menisci solved, :func:`commit`: one dispatch.
 
-    Returns (samples looked up, menisci status, iterations, max residual N); with status ≠ 0 the caller finishes
-    the step (the Python solve, which raises the solver's error, then the commit).
+    ``base``: the arguments of :func:`base_forces`; ``menisci``: those of :func:`menisci_forces` after its data and
+    stabiliser (which are ``base``'s). Returns (samples looked up, menisci status, iterations, max residual N); with
+    status ≠ 0 the caller finishes the step (the Python solve, which raises the solver's error, then the commit).
     """
-    looked_up = base_forces(
-        data, external, ligaments, stabiliser, contact, cull, patch_terms, tension, contact_out, contact_wrench,
-        followers,
-    )  # fmt: skip
-    status, iterations, worst = menisci_forces(
-        data, bodies, stabiliser, qs, qs_terms, u, u_reported, femur_out, tibia_out, spring_out, scratch,
-        femur_wrench,
-    )  # fmt: skip
+    looked_up = base_forces(*base)
+    status, iterations, worst = menisci_forces(base[0], base[3], *menisci)
     if status == 0:
-        commit(data[10], commit_tables, stabiliser)
+        commit(base[0][10], commit_tables, base[3])
     return looked_up, status, iterations, worst
 
 

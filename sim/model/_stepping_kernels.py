@@ -98,7 +98,7 @@ def advance_knee(
         schedule: (steps, K, 3) follower forces of each step (N, body frames; written to the follower forces of
             ``forces`` before the step), or (0, K, 3) to keep the current ones.
         watch: (qpos, qvel, warning counters) of the data, checked after every step, and an (nv,) buffer.
-        forces: the arguments of ``knee_forces``, in its order.
+        forces: the arguments of ``knee_forces`` (base tuple, commit tables).
 
     Returns:
         (steps done, stop code ``STOP_*``, samples looked up in the last evaluation).
@@ -108,10 +108,10 @@ def advance_knee(
     looked_up = 0
     for i in range(steps):
         if schedule.shape[0] > 0:
-            forces[11][2][:, :] = schedule[i]
+            forces[0][10][2][:, :] = schedule[i]
         call_c(step1, model, mjdata)
         looked_up = knee_forces(*forces)
-        finish_step(fwd_velocity, step2, model, mjdata, forces[0][10], passive)
+        finish_step(fwd_velocity, step2, model, mjdata, forces[0][0][10], passive)
         if not healthy(qpos, qvel, warnings):
             return i + 1, STOP_UNHEALTHY, looked_up
     return steps, STOP_DONE, looked_up
@@ -137,12 +137,12 @@ def advance_knee_with_menisci(
     looked_up, status, iterations, worst = 0, 0, 0, 0.0
     for i in range(steps):
         if schedule.shape[0] > 0:
-            forces[11][2][:, :] = schedule[i]
+            forces[0][10][2][:, :] = schedule[i]
         call_c(step1, model, mjdata)
         looked_up, status, iterations, worst = knee_forces_with_menisci(*forces)
         if status != 0:
             return i, STOP_MENISCI, looked_up, status, iterations, worst
-        finish_step(fwd_velocity, step2, model, mjdata, forces[0][10], passive)
+        finish_step(fwd_velocity, step2, model, mjdata, forces[0][0][10], passive)
         if not healthy(qpos, qvel, warnings):
             return i + 1, STOP_UNHEALTHY, looked_up, status, iterations, worst
     return steps, STOP_DONE, looked_up, status, iterations, worst

@@ -306,7 +306,8 @@ class KneeForceField:
         return (stab.enabled, stab._weight, stab._k_diag, stab._c_diag, stab._is_hinge)
 
     def _fused_arguments(self, d: mujoco.MjData) -> tuple[Any, ...]:
-        """The arguments of ``knee_forces`` (no menisci) or ``knee_forces_with_menisci`` for data ``d``."""
+        """The arguments of ``knee_forces`` (no menisci: base, commit tables) or ``knee_forces_with_menisci`` (and
+        the menisci's) for data ``d``."""
         assert self.contact is not None
         base = (
             self._data_views(d),
@@ -319,14 +320,12 @@ class KneeForceField:
             self._tension_out,
             self._contact_out,
             self._contact_wrench,
-            self._commit_tables,
             (self.follower_body, self.follower_point_local_m, self.follower_force_local_N),
         )
         if self.menisci is None:
-            return base
+            return base, self._commit_tables
         qs = self.menisci
-        return (
-            *base,
+        menisci = (
             self._bodies,
             qs.tracking_tables(),
             self._qs_terms,
@@ -338,6 +337,7 @@ class KneeForceField:
             self._qs_scratch,
             self._qs_femur_wrench,
         )
+        return base, self._commit_tables, menisci
 
     def _book_fused(
         self,
