@@ -24,7 +24,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Any, Literal
 
 import mujoco
 import numpy as np
@@ -541,26 +541,7 @@ class ContactModel:
         are identical bit for bit.
         """
         if self._compiled and self._cull:
-            self._looked_up = lumped_sums_culled(
-                affine,
-                self._reference,
-                self._radius,
-                self._patch_move_limit,
-                self._points,
-                self._patch_bounds,
-                self._cells,
-                self._patch_cell_base,
-                self._patch_cell_strides,
-                self._patch_cell_upper,
-                self._clearance,
-                self._patch_node_base,
-                self._patch_node_strides,
-                self._patch_near_cells,
-                self._patch_far_penetration,
-                self._candidate,
-                self._sums,
-                self._delta,
-            )
+            self._looked_up = lumped_sums_culled(affine, *self._culled_lookup_tables())
             return self._sums.copy(), self._delta.copy()
         if self._compiled:
             self._looked_up = self._sample_count
@@ -727,15 +708,10 @@ class ContactModel:
         """Whether the lookup culls far samples (then ``kernel_tables`` carries the culling state)."""
         return self._cull
 
-    def kernel_tables(self) -> tuple[object, ...]:
-        """The arrays the compiled lumped evaluation reads and updates (``sim.model._forcefield_kernels``), in
-        its order; the culling state in it is this model's own (updated in place by the caller)."""
+    def _culled_lookup_tables(self) -> tuple[Any, ...]:
+        """The arguments of ``lumped_sums_culled`` after the affine maps: samples, grid tables, culling state (updated
+        in place) and the sums it writes."""
         return (
-            self._body_a_i64,
-            self._body_b_i64,
-            self._patch_inv_spacing,
-            self._index_shift,
-            self._affine_out,
             self._reference,
             self._radius,
             self._patch_move_limit,
@@ -753,6 +729,18 @@ class ContactModel:
             self._candidate,
             self._sums,
             self._delta,
+        )
+
+    def kernel_tables(self) -> tuple[object, ...]:
+        """The arrays the compiled lumped evaluation reads and updates (``sim.model._forcefield_kernels``), in
+        its order; the culling state in it is this model's own (updated in place by the caller)."""
+        return (
+            self._body_a_i64,
+            self._body_b_i64,
+            self._patch_inv_spacing,
+            self._index_shift,
+            self._affine_out,
+            *self._culled_lookup_tables(),
             self._order_i64,
             self._rootid_i64,
             self._patch_origin,
