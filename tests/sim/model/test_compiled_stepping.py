@@ -12,10 +12,10 @@ import pytest
 from schemas import KneeModelSpec
 from sim.errors import Cancelled, SimulationDiverged
 from sim.geometry.parts import KneeGeometry
-from sim.model.assembly import AssembledKnee, assemble_knee
-from sim.model.knee import TIBIA_DOFS
+from sim.model.assembly import AssembledKnee
 from sim.mujoco_native import native_stepping
 from sim.simulate import SolverStats, check_state, run_steps
+from tests.sim.model.knees import compression_knee
 
 STEPS = 150
 CHUNK = 10
@@ -23,13 +23,7 @@ KICK_AT = 120
 
 
 def _knee(spec: KneeModelSpec, geometry: KneeGeometry, *, menisci: bool) -> AssembledKnee:
-    knee = assemble_knee(
-        spec=spec,
-        menisci=menisci,
-        geometry=geometry,
-        tibia_dofs=[d for d in TIBIA_DOFS if d != "flexion"],
-        gravity=False,
-    )
+    knee = compression_knee(spec, geometry, menisci=menisci)
     knee.forces.add_follower_load(body=knee.knee.tibia_body, point_local_m=np.array([0.002, -0.001, -0.12]))
     return knee
 

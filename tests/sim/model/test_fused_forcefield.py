@@ -14,19 +14,9 @@ from schemas import KneeModelSpec
 from sim.geometry.parts import KneeGeometry
 from sim.kernel_cache import refresh_if_sources_changed
 from sim.model._qs_kernels import assemble_banded, block_factor, block_solve
-from sim.model.assembly import AssembledKnee, assemble_knee
-from sim.model.knee import TIBIA_DOFS
+from sim.model.assembly import AssembledKnee
 from sim.scenarios.sampling import element_quaternions
-
-
-def _knee(spec: KneeModelSpec, geometry: KneeGeometry, *, menisci: bool = True) -> AssembledKnee:
-    return assemble_knee(
-        spec=spec,
-        menisci=menisci,
-        geometry=geometry,
-        tibia_dofs=[d for d in TIBIA_DOFS if d != "flexion"],
-        gravity=False,
-    )
+from tests.sim.model.knees import compression_knee, settled_under_load
 
 
 def _run(knee: AssembledKnee, *, fused: bool, kick_at: int | None) -> dict[str, Any]:
@@ -62,7 +52,9 @@ def test_fused_callback_follows_the_kernel_by_kernel_callback(
     """Same knee, same loads: the one-call compiled callback and the Python-orchestrated compiled callback give the
     same motion, contact, ligament and meniscus forces, including a step where the menisci are knocked out of
     balance and the (compiled vs Python) Levenberg–Marquardt iteration runs."""
-    runs = [_run(_knee(default_spec, parametric_geometry), fused=fused, kick_at=120) for fused in (True, False)]
+    runs = [
+        _run(compression_knee(default_spec, parametric_geometry), fused=fused, kick_at=120) for fused in (True, False)
+    ]
     fast, slow = runs
     assert fast["iterations"][120] > 1  # the kicked step took the iterating path
     assert slow["tf"][-1].max() > 50.0 and slow["femur"][-1].max() > 0.0  # cartilage and menisci carry load
@@ -79,7 +71,7 @@ def test_fused_callback_follows_the_kernel_by_kernel_callback(
 def test_fused_callback_without_menisci(default_spec: KneeModelSpec, parametric_geometry: KneeGeometry) -> None:
     """The knee without menisci: the fused path (ligaments, cartilage, stabiliser) equals the kernel-by-kernel one."""
     fast, slow = (
-        _run(_knee(default_spec, parametric_geometry, menisci=False), fused=fused, kick_at=None)
+        _run(compression_knee(default_spec, parametric_geometry, menisci=False), fused=fused, kick_at=None)
         for fused in (True, False)
     )
     np.testing.assert_allclose(fast["qpos"], slow["qpos"], rtol=0, atol=1e-12)
@@ -92,14 +84,10 @@ def test_block_cholesky_solves_the_assembled_meniscus_system(
     """The loaded knee's Levenberg–Marquardt matrix (links, tethers, contact blocks, taut springs): the block
     factor's solve equals a dense solve of the same matrix (K⁻¹F), and a matrix that is not positive definite
     is refused."""
-    knee = _knee(default_spec, parametric_geometry)
+    knee = compression_knee(default_spec, parametric_geometry)
     qs = knee.forces.menisci
     assert qs is not None
-    m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
-    knee.forces.external_xfrc[knee.knee.tibia_body, 2] = 600.0
-    with knee.forces.installed():
-        for _ in range(200):
-            mujoco.mj_step(m, d)
+    settled_under_load(knee)
     pose = knee.forces._qs_scratch[7]
     ev = qs._evaluate(qs.u, pose)
     jac = ev.springs
@@ -179,7 +167,7 @@ def test_sampler_derived_series_equal_the_snapshots(
     tensions and element poses (quaternion rotation) equal what the snapshots and rotation matrices give directly."""
     from sim.scenarios.sampling import KneeSampler
 
-    knee = _knee(default_spec, parametric_geometry)
+    knee = compression_knee(default_spec, parametric_geometry)
     qs = knee.forces.menisci
     assert qs is not None
     sampler = KneeSampler(knee=knee, capacity=10)
@@ -215,14 +203,10 @@ def test_culled_element_lookup_is_identical_to_the_full_lookup(
     from sim.contact._kernels import element_contacts
     from sim.model._qs_kernels import rotation_matrices
 
-    knee = _knee(default_spec, parametric_geometry)
+    knee = compression_knee(default_spec, parametric_geometry)
     qs = knee.forces.menisci
     assert qs is not None
-    m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
-    knee.forces.external_xfrc[knee.knee.tibia_body, 2] = 600.0
-    with knee.forces.installed():
-        for _ in range(200):
-            mujoco.mj_step(m, d)
+    settled_under_load(knee)
     pose = knee.forces._qs_scratch[7].copy()
     femur = qs.patches[qs._femur_patch]
     assert np.isfinite(femur.far_penetration_m)  # the parametric grids are exact distance fields
@@ -261,7 +245,7 @@ def test_follower_load_equals_the_same_wrench_given_in_world(
 ) -> None:
     """A load fixed in the tibia frame (force f at point p) writes the same xfrc_applied as the world wrench
     [R f, (R p + x − x_com) × R f] given as an external load, on a tilted tibia."""
-    knee = _knee(default_spec, parametric_geometry, menisci=False)
+    knee = compression_knee(default_spec, parametric_geometry, menisci=False)
     forces = knee.forces
     forces.fused = fused
     m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
@@ -287,14 +271,7 @@ def test_reference_force_field_refuses_the_fused_path(
     default_spec: KneeModelSpec, parametric_geometry: KneeGeometry
 ) -> None:
     """The NumPy reference (compiled=False) runs kernel-free; asking it to fuse is an error, not a silent switch."""
-    knee = assemble_knee(
-        spec=default_spec,
-        menisci=True,
-        geometry=parametric_geometry,
-        tibia_dofs=[d for d in TIBIA_DOFS if d != "flexion"],
-        gravity=False,
-        compiled=False,
-    )
+    knee = compression_knee(default_spec, parametric_geometry, compiled=False)
     assert not knee.forces.fused
     with pytest.raises(ValueError, match="cannot run fused"):
         knee.forces.fused = True

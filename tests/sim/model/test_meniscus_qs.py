@@ -10,9 +10,8 @@ import trimesh
 from schemas import KneeModelSpec
 from sim.contact.sdf import SignedDistanceGrid
 from sim.geometry.parts import KneeGeometry
-from sim.model.assembly import AssembledKnee, assemble_knee
-from sim.model.knee import TIBIA_DOFS
 from sim.model.meniscus_qs import ElementPatches, QuasiStaticMenisci, SpringSet, rotation_vectors_to_matrices
+from tests.sim.model.knees import compression_knee, settled_under_load
 
 K_SI = 19.0 * 1000**3.37  # Table 3.2 meniscus law, N/m^e
 E = 3.37
@@ -109,31 +108,15 @@ def test_rotation_kernel_equals_rodrigues() -> None:
     np.testing.assert_allclose(rotation_matrices(phi), rotation_vectors_to_matrices(phi), rtol=0, atol=1e-14)
 
 
-def _compression_knee(spec: KneeModelSpec, geometry: KneeGeometry, compiled: bool = True) -> AssembledKnee:
-    """The default knee with menisci as the compression case holds it (tibial flexion locked, no gravity)."""
-    return assemble_knee(
-        spec=spec,
-        menisci=True,
-        geometry=geometry,
-        tibia_dofs=[d for d in TIBIA_DOFS if d != "flexion"],
-        gravity=False,
-        compiled=compiled,
-    )
-
-
 def test_compiled_solver_equals_the_numpy_reference_on_the_loaded_knee(
     default_spec: KneeModelSpec, parametric_geometry: KneeGeometry
 ) -> None:
     """The default knee (61 elements, horns, transverse ligament) under 600 N: the compiled kernels and the NumPy
     reference give the same residual, stiffness and step at the same (perturbed) state, and the same solve."""
-    knee = _compression_knee(default_spec, parametric_geometry)
+    knee = compression_knee(default_spec, parametric_geometry)
     qs = knee.forces.menisci
     assert qs is not None and qs.compiled
-    m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
-    knee.forces.external_xfrc[knee.knee.tibia_body, 2] = 600.0
-    with knee.forces.installed():
-        for _ in range(250):
-            mujoco.mj_step(m, d)
+    d = settled_under_load(knee, steps=250)
     tib, fem = knee.knee.tibia_body, knee.knee.femur_body
     pose = np.eye(4)
     pose[:3, :3] = d.xmat[fem].reshape(3, 3).T @ d.xmat[tib].reshape(3, 3)
@@ -177,7 +160,7 @@ def test_compiled_force_field_follows_the_numpy_reference_through_a_loaded_simul
     (contact lookup, lumped forces, menisci, stabiliser) and with the NumPy reference gives the same motion."""
     runs = []
     for compiled in (True, False):
-        knee = _compression_knee(default_spec, parametric_geometry, compiled)
+        knee = compression_knee(default_spec, parametric_geometry, compiled=compiled)
         m, d = knee.knee.model, mujoco.MjData(knee.knee.model)
         qpos, tf_force = [], []
         with knee.forces.installed():
