@@ -190,8 +190,8 @@ class KneeSampler:
         local = self.qs.com_m[None] + self._stack("_element_u")[:, :, :3]
         w, v = quat[:, None, :1], quat[:, None, 1:]
         # rotate by unit quaternion (w, v): x + 2w (v × x) + 2 v × (v × x)
-        t = 2.0 * cross(np.broadcast_to(v, local.shape), local)
-        return np.asarray(local + w * t + cross(np.broadcast_to(v, t.shape), t) + pos[:, None, :])
+        t = 2.0 * cross(v, local)  # cross broadcasts (T, 1, 3) against (T, N, 3)
+        return np.asarray(local + w * t + cross(v, t) + pos[:, None, :])
 
     def _element_quaternions(self) -> FloatArray:
         """(T, N, 4) quasi-static element orientations in the world (w ≥ 0)."""
