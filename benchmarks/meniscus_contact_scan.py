@@ -9,7 +9,7 @@ menisci's share of the axial load (total, medial, lateral; and of each compartme
 load-point z (thesis, from Table 3.2's RMS/NRMS: ≈ −0.33 mm). The shipped law ('calibrated-load-share') is the k
 whose share falls in 40–70 % with lateral ≥ medial and whose z change is nearest the thesis's.
 
-    .venv/bin/python benchmarks/meniscus_contact_scan.py [--spec KNEE.json]
+    .venv/bin/python benchmarks/meniscus_contact_scan.py [--spec KNEE.json] [--k 100 200 ...]
 """
 
 from __future__ import annotations
@@ -26,10 +26,12 @@ LAWS = [(19.0, 3.37), (100.0, 2.07), (327.0, 2.07), (1000.0, 2.07)]
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--spec", help="KneeModelSpec JSON (default: parametric knee)")
+    parser.add_argument("--k", type=float, nargs="+", help="k values (N/mm^e) at e = 2.07 instead of the default laws")
     args = parser.parse_args()
+    laws = [(k, 2.07) for k in args.k] if args.k else LAWS
     base = KneeModelSpec.model_validate_json(Path(args.spec).read_text()) if args.spec else KneeModelSpec()
     print("k N/mm^e   e     share %  medial  lateral | compartment med/lat % | dz mm   (thesis ≈ −0.33)")
-    for k, e in LAWS:
+    for k, e in laws:
         law = {"stiffness_N_per_mm_pow_e": k, "exponent": e, "damping_Ns_per_mm": 0.1}
         contact = base.contact.model_copy(update={"meniscus": base.contact.meniscus.model_validate(law)})
         spec = base.model_copy(update={"contact": contact})

@@ -283,6 +283,15 @@ class Menisci(_Spec):
         description="Numerical: each eq 2-1 link carries damping = stiffness × this time, ms (the thesis gives none;"
         " it only removes element vibration in quasi-static runs).",
     )
+    seating_fill_max_mm: FiniteFloat = Field(
+        default=4.0,
+        ge=0,
+        le=20,
+        description="Mesh knees' pre-load step (sim/geometry/meniscus_seating.py): where a meniscus's top lies below "
+        "the femoral cartilage by at most this gap at rest, it is raised to touch it (segmentation gaps; larger "
+        "gaps — e.g. the anterior horns in extension, 5–6 mm on the Smith 2019 knee — are anatomy and kept), mm; 0 "
+        "settles and resolves overlaps only. The parametric knee is generated seated and ignores it.",
+    )
 
 
 # ---------------------------------------------------------------------------------------------- ligaments
@@ -393,13 +402,19 @@ class ContactLaw(_Spec):
 MENISCUS_CONTACT_PRESETS: dict[str, ContactLaw] = {
     "calibrated-load-share": ContactLaw(stiffness_N_per_mm_pow_e=100.0, exponent=2.07, damping_Ns_per_mm=0.1),
     "thesis-table-3.2": ContactLaw(stiffness_N_per_mm_pow_e=19.0, exponent=3.37, damping_Ns_per_mm=0.1),
+    "calibrated-load-share-smith2019": ContactLaw(
+        stiffness_N_per_mm_pow_e=200.0, exponent=2.07, damping_Ns_per_mm=0.1
+    ),
 }
 """Named meniscus–cartilage laws (eq 2-3). Table 3.2's optimum (fitted in the thesis to one FE z curve) leaves the
 menisci of the default knee 12 % of an 800 N compression; the calibrated law keeps the cartilage law's exponent
 (2.07, Table 3.2) and takes the k of a scan over 19…1000 N/mm^e that meets the published load share (Walker &
 Erkman 1975; Shrive et al. 1978; Seedhom & Hargreaves 1979; Ahmed & Burke 1983: about half the compressive load in
 extension, the lateral meniscus carrying at least as much as the medial) and the thesis's z reduction (Table 3.2
-RMS/NRMS: ≈ 0.33 mm)."""
+RMS/NRMS: ≈ 0.33 mm). 'calibrated-load-share-smith2019' is the same scan on the Smith 2019 knee (the converter
+``sim.geometry.smith2019`` selects it; ``benchmarks/meniscus_contact_scan.py --spec KNEE --k 100 200 300 500``,
+menisci seated with ``seating_fill_max_mm`` = 4): share 35.5 / 44.5 / 49.8 / 56.4 %, lateral > medial throughout,
+z change −0.37 / −0.42 / −0.45 / −0.49 mm; 200 N/mm^e is in the band and nearest the thesis's z."""
 
 
 class Contact(_Spec):
@@ -419,12 +434,14 @@ class Contact(_Spec):
         default=ContactLaw(stiffness_N_per_mm_pow_e=327.0, exponent=2.07, damping_Ns_per_mm=5.0),
         description="Cartilage–cartilage (Table 3.2 optimal: 327 N/mm^e, 2.07, 5 N·s/mm).",
     )
-    meniscus_preset: Literal["calibrated-load-share", "thesis-table-3.2"] = Field(
+    meniscus_preset: Literal["calibrated-load-share", "thesis-table-3.2", "calibrated-load-share-smith2019"] = Field(
         default="calibrated-load-share",
         description="Where the meniscus law comes from when `meniscus` is not given: 'calibrated-load-share' "
         "(100 N/mm^e, 2.07, 0.1 N·s/mm: the menisci carry 48 % of an 800 N compression of the default knee, "
         "lateral ≥ medial, and cut the load-point z by 0.29 mm — published intact shares ~50 %, thesis ≈ 0.33 mm; "
-        "benchmarks/meniscus_contact_scan.py) or 'thesis-table-3.2' (19 N/mm^e, 3.37, 0.1 N·s/mm: 12 % of the load).",
+        "benchmarks/meniscus_contact_scan.py), 'thesis-table-3.2' (19 N/mm^e, 3.37, 0.1 N·s/mm: 12 % of the load) or "
+        "'calibrated-load-share-smith2019' (200 N/mm^e, 2.07, 0.1 N·s/mm: the same scan on the Smith 2019 knee, 44 % "
+        "of the load; the Smith 2019 converter selects it).",
     )
     meniscus: ContactLaw = Field(
         description="Meniscus–cartilage law (eq 2-3); default from meniscus_preset.",

@@ -44,6 +44,7 @@ __all__ = [
 ]
 
 _RHO_MAX = 0.9
+_MECHANISM_WEIGHT = 3.0
 _LOG = np.array([0, 1, 2, 6, 7, 8])
 _RHO = np.array([3, 4, 5])
 _PAIRS = ((0, 1), (0, 2), (1, 2))  # K_θr, K_θz, K_rz join these diagonal entries
@@ -160,6 +161,7 @@ def fit_link_field(
     load_point_weight: float = 3.0,
     thesis_case_weight: float = 10.0,
     prior_decades: float = 3.0,
+    min_mechanism_ratio: float = 0.0,
 ) -> FieldFitResult:
     """Least-squares fit of the nine parameters to the FE element displacements of ``cases``.
 
@@ -175,6 +177,13 @@ def fit_link_field(
             this many decades away, against ~1e-2 per data residual): parameters the data determine are not moved by
             it, the ones they leave undetermined stay near the start instead of drifting to a bound. The reported
             intervals come from the data residuals alone.
+        min_mechanism_ratio: a design bound on :meth:`QuasiStaticTwin.mechanism_ratio` of the result (0: none).
+            The element displacements of three load cases fix the chain's stiff modes but leave its softest
+            rotation mode loosely determined (the default medial chain fits at 0.096); the bound keeps the shipped
+            chain from being a near-mechanism (issue 10: ≥ 0.1) by a one-sided penalty residual,
+            ``_MECHANISM_WEIGHT × (bound − ratio) / bound`` while the ratio is below it, which outweighs the data
+            residuals (≈ 1e-2 each) at a shortfall of a fraction of a percent. Not part of the reported
+            identification (the intervals come from the data residuals alone).
     """
     if not cases:
         raise ValueError("fit_link_field needs at least one load case")
@@ -210,8 +219,15 @@ def fit_link_field(
     # Weak: 1e-3 per coordinate against data residuals of ~1e-2 each (scaled displacement errors of ~1 %).
     prior_weight = 1e-3
 
+    def mechanism_shortfall(x: FloatArray) -> FloatArray:
+        if min_mechanism_ratio <= 0.0:
+            return np.zeros(0)
+        p = from_coordinates(x)
+        ratio = twin.mechanism_ratio(p) if is_positive_definite(p) else 0.0
+        return np.array([_MECHANISM_WEIGHT * max(0.0, min_mechanism_ratio - ratio) / min_mechanism_ratio])
+
     def objective(x: FloatArray) -> FloatArray:
-        return np.concatenate([residual(x), prior_weight * (x - x0) / prior_scale])
+        return np.concatenate([residual(x), prior_weight * (x - x0) / prior_scale, mechanism_shortfall(x)])
 
     lower = np.full(9, -np.inf)
     upper = np.full(9, np.inf)
@@ -264,6 +280,11 @@ def fit_link_field(
         notes=[
             f"{len(cases)} load cases ({', '.join(c.name for c in cases)}), {len(free)} free elements each; "
             f"{fit.nfev} twin evaluations; least_squares status {fit.status}: {fit.message}",
+            *(
+                [f"mechanism ratio bound {min_mechanism_ratio:g}: the result has {twin.mechanism_ratio(p):.4f}"]
+                if min_mechanism_ratio > 0.0
+                else []
+            ),
         ],
     )
 

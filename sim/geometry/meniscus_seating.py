@@ -12,12 +12,18 @@ geometry, once, before the radial division (thesis §2.2.1):
    shift);
 2. **resolve overlaps** — where the settled top lies above the femoral cartilage's underside, the column is
    compressed towards its (settled) bottom: z ← z_b + (z − z_b)·s with s = (z_femur − z_b)/(z_top − z_b), never
-   thinner than ``min_thickness_m``.
+   thinner than ``min_thickness_m``;
+3. **fill segmentation gaps** — where the settled top lies below the femoral cartilage's underside by at most
+   ``fill_gap_max_m`` (spec: ``meniscus.seating_fill_max_mm``, 4 mm), the column is stretched the same way up to
+   it (s > 1). The meniscus fills the joint space wherever the femur is over it (the parametric knee is built so);
+   the three segmentations leave gaps of 0.3–3.5 mm there on the Smith 2019 knee, and wider gaps (the anterior
+   horns in extension, 5–6 mm) are anatomy and are kept. *Measured* (Smith 2019, 800 N compression): meniscus
+   share 7.2 % without filling, 24.5 % filling ≤ 2 mm, 35.5 % ≤ 4 mm, 37.3 % ≤ 8 mm (k = 100 N/mm^2.07).
 
-Both maps move vertices only along z and keep each column's order (a vertical shear and a per-column positive
-scale), so a closed mesh stays closed; its volume (hence mass) shrinks by what the overlap held, which is
-reported. Columns come from vertical ray casts through every vertex (trimesh). The parametric knee is generated
-seated and skips this step.
+The maps move vertices only along z and keep each column's order (a vertical shear and a per-column positive
+scale), so a closed mesh stays closed; its volume (hence mass) changes by what the overlap held and the gaps
+add, which is reported. Columns come from vertical ray casts through every vertex (trimesh). The parametric knee is
+generated seated and skips this step.
 """
 
 from __future__ import annotations
@@ -41,6 +47,8 @@ class SeatingReport:
     settle_shift_max_abs_mm: float
     overlap_removed_max_mm: float
     columns_compressed: int
+    columns_filled: int
+    gap_filled_max_mm: float
     volume_before_cm3: float
     volume_after_cm3: float
 
@@ -49,7 +57,8 @@ class SeatingReport:
             f"{side} meniscus seated (pre-load step, sim/geometry/meniscus_seating.py): settled onto the tibial "
             f"cartilage by a median {self.settle_shift_median_mm:+.2f} mm (max |{self.settle_shift_max_abs_mm:.2f}| "
             f"mm), femoral overlap up to {self.overlap_removed_max_mm:.2f} mm removed in {self.columns_compressed} "
-            f"vertex columns, volume {self.volume_before_cm3:.3f} → {self.volume_after_cm3:.3f} cm³"
+            f"vertex columns, gaps to the femoral cartilage up to {self.gap_filled_max_mm:.2f} mm filled in "
+            f"{self.columns_filled} columns, volume {self.volume_before_cm3:.3f} → {self.volume_after_cm3:.3f} cm³"
         )
 
 
@@ -91,6 +100,7 @@ def seat_meniscus(
     femur_cartilage: trimesh.Trimesh,
     tibia_cartilage: trimesh.Trimesh,
     min_thickness_m: float = 0.5e-3,
+    fill_gap_max_m: float = 0.0,
 ) -> tuple[trimesh.Trimesh, SeatingReport]:
     """Settle ``mesh`` onto the tibial cartilage and compress it out of the femoral cartilage (module doc).
 
@@ -99,6 +109,8 @@ def seat_meniscus(
         femur_cartilage: femoral cartilage in the tibia frame at the rest pose, m.
         tibia_cartilage: tibial cartilage, tibia frame, m.
         min_thickness_m: no column is compressed below this height, m.
+        fill_gap_max_m: a column whose settled top lies below the femoral underside by at most this gap is
+            stretched to touch it (step 3 of the module doc), m; 0: no filling.
 
     Returns:
         The seated copy and what was done.
@@ -123,10 +135,15 @@ def seat_meniscus(
     height = np.maximum(top - bottom, 1e-9)
     target = np.maximum(fem_low - bottom, min_thickness_m)
     scale = np.where(np.isfinite(fem_low) & (top > fem_low), np.minimum(target / height, 1.0), 1.0)
+    gap = fem_low - top
+    filled = np.isfinite(fem_low) & (gap > 0.0) & (gap <= fill_gap_max_m)
+    scale = np.where(filled, (fem_low - bottom) / height, scale)
     v[:, 2] = bottom + (v[:, 2] - bottom) * scale
     seated = trimesh.Trimesh(vertices=v, faces=np.asarray(mesh.faces), process=False)
     compressed = scale < 1.0
     report = SeatingReport(
+        columns_filled=int(filled.sum()),
+        gap_filled_max_mm=float(np.max(np.where(filled, gap, 0.0), initial=0.0) * 1e3),
         settle_shift_median_mm=float(np.median(shift) * 1e3),
         settle_shift_max_abs_mm=float(np.max(np.abs(shift)) * 1e3),
         overlap_removed_max_mm=float(np.max(np.where(compressed, (top - fem_low), 0.0), initial=0.0) * 1e3),

@@ -155,6 +155,11 @@ def convert(*, folder: Path, name: str = "smith2019-right-knee") -> KneeModelSpe
             ).model_dump(),
             "ligaments": [b.model_dump() for b in ligaments],
             "extensor": {**base.extensor.model_dump(), "patellar_tendon": [t.model_dump() for t in tendons]},
+            # the meniscus law calibrated to the published load share on this knee (schemas.knee presets)
+            "contact": {
+                **base.contact.model_dump(exclude={"meniscus"}),
+                "meniscus_preset": "calibrated-load-share-smith2019",
+            },
         }
     )
 

@@ -227,7 +227,10 @@ def build_quasi_static_menisci(
         side_spec = msp.medial if side == "medial" else msp.lateral
         if femur_in_tibia is not None:
             mesh, report = seat_meniscus(
-                mesh=mesh, femur_cartilage=femur_in_tibia, tibia_cartilage=geometry.tibia_cartilage
+                mesh=mesh,
+                femur_cartilage=femur_in_tibia,
+                tibia_cartilage=geometry.tibia_cartilage,
+                fill_gap_max_m=units.mm_to_m(msp.seating_fill_max_mm),
             )
             notes.append(report.note(side))
         div = divide_meniscus(mesh=mesh, n_elements=side_spec.n_elements, density_kg_m3=msp.density_kg_m3)

@@ -5,6 +5,7 @@ mechanism ratio separates Table 3.1's near-mechanism from a chain stiff in bendi
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from sim.calibration.meniscus_field_fit import LoadCase, fit_link_field, from_coordinates, to_coordinates
 from sim.calibration.meniscus_twin import QuasiStaticTwin
@@ -62,3 +63,18 @@ def test_mechanism_ratio_flags_table_3_1() -> None:
     stiff = TABLE_MEDIAL.copy()
     stiff[6:] *= 1e6
     assert twin.mechanism_ratio(stiff) > 0.99  # rotations locked in effect
+
+
+def test_mechanism_ratio_bound_holds_against_the_data() -> None:
+    """Data planted from a softer chain than the bound allows: the bounded fit ends at the bound (the one-sided
+    penalty outweighs the data), the unbounded one recovers the planted chain."""
+    twin = QuasiStaticTwin(ring_twin(n_elements=12))
+    planted_ratio = twin.mechanism_ratio(PLANTED)
+    bound = 2.0 * planted_ratio
+    cases = _cases(twin, PLANTED)
+    free = fit_link_field(twin=twin, cases=cases, initial=TABLE_MEDIAL)
+    bounded = fit_link_field(twin=twin, cases=cases, initial=TABLE_MEDIAL, min_mechanism_ratio=bound)
+    assert twin.mechanism_ratio(free.parameters) == pytest.approx(planted_ratio, rel=0.01)
+    assert bound * 0.98 <= twin.mechanism_ratio(bounded.parameters) <= bound * 1.05
+    assert bounded.residual_nrms_percent > free.residual_nrms_percent  # the bound costs fit
+    assert any("mechanism ratio bound" in note for note in bounded.notes)

@@ -30,10 +30,10 @@ def test_shipped_links_match_a_fresh_calibration(fresh: dict[str, tuple], side: 
 
 @pytest.mark.parametrize("side", ["medial", "lateral"])
 def test_the_shipped_chain_is_not_a_mechanism(fresh: dict[str, tuple], side: str) -> None:  # type: ignore[type-arg]
-    """With the horns clamped, letting the elements rotate keeps ≥ 5 % of the chain's translational stiffness
-    (Table 3.1's torsional terms keep ~0.1 %; the FE-calibrated lateral chain keeps 89 %, the medial 9.5 % — the
-    issue's 10 % is missed by the medial chain, whose softest rotation mode the FE itself determines), and the
-    thesis's load case matches the FE within 5 %."""
+    """With the horns clamped, letting the elements rotate keeps ≥ 10 % of the chain's translational stiffness
+    (issue 10; Table 3.1's torsional terms keep ~0.1 %; the FE-calibrated lateral chain keeps 89 %; the medial
+    chain, fitted without a bound, 9.6 %, so the shipped fit bounds it at 11 %), and the thesis's load case
+    matches the FE within 5 %."""
     fit, ratio = fresh[side]
-    assert ratio >= 0.05
+    assert ratio >= 0.1
     assert fit.cases[0]["case"] == "radial" and abs(float(fit.cases[0]["load_point_error_percent"])) < 5.0

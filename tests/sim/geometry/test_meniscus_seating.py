@@ -53,6 +53,25 @@ def test_seating_leaves_a_seated_block_alone() -> None:
     assert report.columns_compressed == 0
 
 
+def test_seating_fills_a_gap_up_to_the_bound_and_keeps_a_wider_one() -> None:
+    """A 10 × 10 × 3 mm block on the tibia plate, its top 2 mm below the femur plate: with a 2.5 mm bound it is
+    stretched to the femur (volume 10 × 10 × 5 mm³); with a 1.5 mm bound it is left as it is."""
+    block = trimesh.creation.box(extents=[0.01, 0.01, 0.003]).subdivide().subdivide()
+    block.apply_translation([0.0, 0.0, 0.0015])  # bottom on the tibia (z = 0), top at 3 mm
+    femur, tibia = _slab(0.005, 0.009), _slab(-0.004, 0.0)
+    filled, report = seat_meniscus(mesh=block, femur_cartilage=femur, tibia_cartilage=tibia, fill_gap_max_m=2.5e-3)
+    z = np.asarray(filled.vertices)[:, 2]
+    assert z.min() == pytest.approx(0.0, abs=1e-9)
+    assert z.max() == pytest.approx(0.005, abs=1e-9)
+    assert filled.is_watertight
+    assert filled.volume == pytest.approx(0.01 * 0.01 * 0.005, rel=1e-9)
+    assert report.gap_filled_max_mm == pytest.approx(2.0, abs=1e-6)
+    assert report.columns_filled > 0 and report.columns_compressed == 0
+    kept, report = seat_meniscus(mesh=block, femur_cartilage=femur, tibia_cartilage=tibia, fill_gap_max_m=1.5e-3)
+    np.testing.assert_allclose(kept.vertices, block.vertices, atol=1e-12)
+    assert report.columns_filled == 0
+
+
 def _rest_clearances(spec: KneeModelSpec, geometry: KneeGeometry) -> tuple[dict, dict, BuiltMenisci]:
     built = build_quasi_static_menisci(spec=spec, geometry=geometry, grids=contact_grids(spec=spec, geometry=geometry))
     pose = np.asarray(geometry.tibia_pose_in_femur)
@@ -81,7 +100,9 @@ def test_parametric_menisci_fill_the_gap_at_rest(
 
 def test_smith2019_menisci_are_seated_by_the_pre_load_step(smith2019: Path) -> None:
     """Mesh knee: on the tibial cartilage (median |clearance| ≤ 0.1 mm), no femoral overlap deeper than 0.2 mm
-    (before: −3.9 mm overlap, 0.54 mm median float)."""
+    (before: −3.9 mm overlap, 0.54 mm median float), and touching the femoral cartilage where the gap was a
+    segmentation gap (≤ 4 mm filled): median of the elements' smallest femur clearance ≤ 0.1 mm (before filling:
+    medial 0.3 mm, most elements of both menisci 0.3–6 mm away)."""
     spec = convert(folder=smith2019)
     clearance, facing, built = _rest_clearances(spec, load_geometry(spec=spec))
     assert sum("seated" in n for n in built.notes) == 2, built.notes
@@ -91,3 +112,5 @@ def test_smith2019_menisci_are_seated_by_the_pre_load_step(smith2019: Path) -> N
         assert tib.min() > -0.2 * MM
         fem = clearance[side]["femur"][:, 0]
         assert np.nanmin(fem) > -0.2 * MM, (side, np.nanmin(fem))
+        assert np.nanmedian(fem) <= 0.1 * MM, (side, np.nanmedian(fem))
+    assert sum("filled in" in n for n in built.notes) == 2, built.notes

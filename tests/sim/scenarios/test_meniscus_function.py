@@ -6,11 +6,13 @@ anterior–posterior displacement by < 1 %."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import pytest
 
 from schemas import CompressionSpec, KneeModelSpec
+from sim.geometry.smith2019 import convert
 from sim.scenarios.compression import run
 from sim.scenarios.step_refinement import compression_figures
 
@@ -44,6 +46,21 @@ def test_the_menisci_carry_half_the_load_lateral_at_least_medial() -> None:
     assert 40.0 <= share["total"] <= 70.0, share
     assert share["lateral"] >= share["medial"], share
     assert -0.6 <= dz <= -0.15, dz  # the thesis's FE: −0.33 mm
+
+
+def test_the_smith2019_menisci_carry_half_the_load(smith2019: Path) -> None:
+    """The MRI knee as converted (menisci seated with gaps ≤ 4 mm filled, its calibrated meniscus law): 40–70 %,
+    lateral ≥ medial, z cut of the thesis's order; and the menisci take over part of the anterior restraint the ACL
+    gives alone without them (the plateau's slope turns the compression into anterior tibial shear). Measured:
+    44.5 % (17.0 / 27.5), −0.42 mm; ACL 42 N with, 106 N without menisci."""
+    metrics = run(convert(folder=smith2019), CompressionSpec(menisci="both")).metrics()
+    with_, without = metrics["variants"]["with_menisci"], metrics["variants"]["without_menisci"]
+    share = with_["meniscus_axial_load_share_at_peak_pct"]
+    assert 40.0 <= share["total"] <= 70.0, share
+    assert share["lateral"] >= share["medial"], share
+    assert -0.6 <= metrics["menisci_effect"]["z_displacement_change_at_peak_mm"] <= -0.15
+    acl = [v["ligament_force_by_group_at_peak_N"]["ACL"] for v in (with_, without)]
+    assert acl[0] < 0.7 * acl[1], acl
 
 
 @pytest.mark.parametrize("scale", [0.1, 10.0])
