@@ -30,6 +30,7 @@ import trimesh
 from numpy.typing import NDArray
 
 from sim.calibration.meniscus_twin import TwinGeometry, element_chain
+from sim.errors import GeometryError
 
 FloatArray = NDArray[np.float64]
 Side = Literal["medial", "lateral"]
@@ -273,7 +274,19 @@ def solve_fe_reference(*, case: MeniscusCase, settings: FESettings | None = None
         angles = _polar_deg(vertices, centre, axis)
         mask = np.zeros(angles.shape[0], dtype=bool)
         for a0, a1 in spans:
-            mask |= _in_span(angles, float(a0), float(a1))
+            inside = _in_span(angles, float(a0), float(a1))
+            if not inside.any():  # a horn left free would be a different load case, silently
+                radial = vertices - centre - np.outer((vertices - centre) @ axis, axis)
+                mean_radius_m = float(np.linalg.norm(radial, axis=1).mean())
+                arc_mm = np.deg2rad((float(a1) - float(a0)) % 360.0) * mean_radius_m * 1e3
+                raise GeometryError(
+                    part=f"{case.side}_meniscus",
+                    problem=f"fe_element_size_mm = {s.element_size_m * 1e3:g} is too coarse: no FE vertex lies in the "
+                    f"horn element's span {float(a0):.1f}…{float(a1):.1f}° (an arc of ≈ {arc_mm:.1f} mm at the "
+                    f"meniscus's mean radius), so that horn could not be clamped; use an element size ≤ "
+                    f"{arc_mm:.1f} mm",
+                )
+            mask |= inside
         return mask
 
     material = replace(MENISCUS_MATERIAL, fibre_shear_modulus_Pa=s.fibre_shear_modulus_Pa)

@@ -209,3 +209,19 @@ def test_smith2019_medial_meniscus(smith2019: Path) -> None:
     assert np.linalg.norm(result.reaction_force_N + 100.0 * medial) < 0.5
     assert 1e-3 < result.load_point_displacement_m < 3e-2
     assert result.fixed_node_mask.sum() > 20
+
+
+@pytest.mark.smith
+def test_a_mesh_too_coarse_for_a_horn_is_refused_naming_the_field(smith2019: Path) -> None:
+    """The calibration clamps each horn element's angular span; a 4 mm FE mesh of the Smith 2019 medial meniscus
+    has no vertex in one of them (a 2 mm arc): refused naming fe_element_size_mm and the size that fits, instead
+    of an FE with one horn free (or the bare 'selects no mesh vertex')."""
+    from sim.calibration.meniscus_case import FESettings, build_case, solve_fe_reference
+    from sim.errors import GeometryError
+    from sim.geometry.smith2019 import convert
+    from sim.model.geometry_source import load_geometry
+
+    spec = convert(folder=smith2019)
+    case = build_case(side="medial", surface=load_geometry(spec=spec).medial_meniscus, n_elements=29)
+    with pytest.raises(GeometryError, match=r"fe_element_size_mm = 4 is too coarse.*use an element size ≤ 2\.\d mm"):
+        solve_fe_reference(case=case, settings=FESettings(element_size_m=4e-3, element_order=1))
