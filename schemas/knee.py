@@ -535,6 +535,14 @@ class Numerics(_Spec):
     meniscus_tether_Nmm_per_rad: FiniteFloat = Field(
         default=0.01, gt=0, le=1e4, description="Rotational part of the same tether, N·mm/rad."
     )
+    meniscus_balance_N: FiniteFloat = Field(
+        default=0.25,
+        ge=0.001,
+        le=10,
+        description="Numerical tolerance of the quasi-static menisci: out-of-balance force accepted on any element per "
+        "step (largest generalised-force component), N; above it the solver iterates. Share and TF forces change "
+        "< 1 % for ÷5 (tests/sim/scenarios/test_meniscus_function.py); 10 % more CPU time per ÷2 (measured).",
+    )
 
     @field_validator("meniscus_dynamics", mode="before")
     @classmethod

@@ -35,6 +35,19 @@ def figures() -> dict[float, dict[str, Any]]:
     return {scale: compression_figures(run(_with_tether(scale), SCENARIO)) for scale in (0.1, 1.0, 10.0)}
 
 
+def test_the_solver_tolerance_does_not_set_the_answer(figures: dict[float, dict[str, Any]]) -> None:
+    """The quasi-static balance accepted per step ÷5 (0.25 → 0.05 N): share and TF forces within 1 %; the AP
+    displacement within 0.05 mm — at full extension it is near-neutral and the model determines it to a few
+    hundredths of a mm (measured: ÷5 moves it 0.03 mm, the time step ÷4 0.01 mm)."""
+    base = KneeModelSpec()
+    tight = base.model_copy(update={"numerics": base.numerics.model_copy(update={"meniscus_balance_N": 0.05})})
+    other, ref = compression_figures(run(tight, SCENARIO)), figures[1.0]
+    for name in ("meniscus_share", "tf_medial", "tf_lateral"):
+        assert other[name][0] == pytest.approx(ref[name][0], rel=0.01), name
+    ap = "load_point_y_anterior_posterior"
+    assert abs(other[ap][0] - ref[ap][0]) <= 0.05, (other[ap][0], ref[ap][0])
+
+
 def _share_and_effect(spec: KneeModelSpec) -> tuple[dict[str, float], float]:
     metrics = run(spec, CompressionSpec(menisci="both")).metrics()
     share = metrics["variants"]["with_menisci"]["meniscus_axial_load_share_at_peak_pct"]
