@@ -27,4 +27,5 @@ export RERUN_ANALYTICS=0 MPLBACKEND=Agg
 .venv/bin/python -m sim.warmup
 .venv/bin/ruff check .
 .venv/bin/mypy
-exec .venv/bin/python -m pytest -q "$@"
+# The 25 slowest tests are listed at the end (the suite aims at ≲ 20 min on 2 cores).
+exec .venv/bin/python -m pytest -q --durations=25 "$@"
