@@ -541,7 +541,7 @@ class Numerics(_Spec):
         le=10,
         description="Numerical tolerance of the quasi-static menisci: out-of-balance force accepted on any element per "
         "step (largest generalised-force component), N; above it the solver iterates. Share and TF forces change "
-        "< 1 % for ÷5 (tests/sim/scenarios/test_meniscus_function.py); 10 % more CPU time per ÷2 (measured).",
+        "< 1 % for ÷5 (tests/sim/scenarios/test_meniscus_function.py); a tighter balance costs iterations.",
     )
 
     @field_validator("meniscus_dynamics", mode="before")

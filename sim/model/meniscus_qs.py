@@ -214,11 +214,12 @@ class QuasiStaticMenisci:
     timestep_s: float = 0.0
     """Δt of the backward differences through which the contact and spring dampers act (K + B/Δt in the Newton
     system); 0 = undamped (a static solve)."""
-    tolerance_m: float = 1e-8
+    tolerance_m: float = 1e-6
     """Out of balance, the iterations stop once a step moves no element by more than this (a stall: the lumped law's
-    deepest sample switching); m. Through the links' stiffness (~1e6 N/m) 1 µm is ~1 N, so 1e-6 let the
-    FE-calibrated chain stop at 1.4 N out of balance (residual_limit_N 0.25 N); 1e-8 keeps every step of the
-    default compression within the limit for 10 % more CPU time (*measured*)."""
+    deepest sample switching); m. Through the calibrated links' stiffness 1 µm is ~1 N: the default compression
+    stops up to 1.4 N out of balance at a few steps where the deepest sample switches (median 0.24 N). *Measured*:
+    1e-8 keeps every step within residual_limit_N (max 0.249 N; share 47.5 vs 48.1 %, TF < 0.1 %) but makes the
+    Smith 2019 passive flexion with menisci 6.5× slower (1e-7: 3×), so the stall test stays at 1 µm."""
     max_iterations: int = 4
     max_iterations_hard: int = 40
     residual_limit_N: float = 0.25
