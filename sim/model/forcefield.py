@@ -45,6 +45,14 @@ class ForceSnapshot:
     menisci: MeniscusState | None = None
 
 
+def _site_lever_m(model: mujoco.MjModel, body: int) -> float:
+    """RMS distance (m) of the sites on ``body`` (its ligament and tendon attachments) from its frame origin."""
+    pos = np.asarray(model.site_pos)[np.asarray(model.site_bodyid) == body]
+    if len(pos) == 0:
+        raise ValueError(f"body {body} carries no sites to take a lever from")
+    return float(np.sqrt(np.mean(np.einsum("ij,ij->i", pos, pos))))
+
+
 def _chain_joints(model: mujoco.MjModel, body: int) -> list[int]:
     """Joints of ``body`` and all its ancestors (up to the world)."""
     out: list[int] = []
@@ -106,9 +114,14 @@ class KneeForceField:
         # One stabiliser weight per bone (ImplicitStabilizer.share_weight): with 1/√M per DoF the tibia's hinges
         # carried ~500× their contact stiffness as implicit damping and the compartment split moved 4 % between
         # dt 1 and 0.25 ms (with one weight: 0.06 %); the patella's hinges ~4000× (it barely turned in flexion).
-        for joints in (knee.tibia_joints, knee.patella_joints):
-            if joints:
-                self.stabilizer.share_weight(dofs=m.jnt_dofadr[list(joints.values())])
+        # The patella's hinges: weight × its lever (share_weight; the RMS distance of its attachment sites from
+        # its origin, ~15–20 mm), else their implicit damping h·K_bound holds its flexion back.
+        if knee.tibia_joints:
+            self.stabilizer.share_weight(dofs=m.jnt_dofadr[list(knee.tibia_joints.values())])
+        if knee.patella_joints:
+            self.stabilizer.share_weight(
+                dofs=m.jnt_dofadr[list(knee.patella_joints.values())], hinge_lever_m=_site_lever_m(m, knee.patella_body)
+            )
         # Ligament Jacobian structure (static sparsity).
         ids = knee.ligament_tendons
         self._lig_rowadr = m.ten_J_rowadr[ids].astype(np.int64)

@@ -61,16 +61,33 @@ class ImplicitStabilizer:
         self._c_diag = np.zeros(self.model.nv)
         self._is_hinge = np.asarray(self.model.jnt_type == int(mujoco.mjtJoint.mjJNT_HINGE))
 
-    def share_weight(self, *, dofs: IntArray) -> None:
-        """Give ``dofs`` (of one rigid body) one common weight, that of their heaviest DoF.
+    def share_weight(self, *, dofs: IntArray, hinge_lever_m: float | None = None) -> None:
+        """Give ``dofs`` (of one rigid body) one common weight, that of their heaviest DoF; with ``hinge_lever_m``
+        (m) its hinges get that weight × the lever instead.
 
         The default s_i = 1/√M_ii puts a light DoF's share of the bound on that DoF; for a bone's hinges that is
         wrong: the patella's hinges (4e-6 kg·m²) then carry ~4000× their true contact stiffness, against ~3× with one
         weight per body, and the patella barely turns (measured: 0.015° in 0.25 s under 0.05 N·m at rest, and no
         patellar flexion when the knee flexes). Stability is unaffected: any positive weights give an upper bound.
+
+        Why the lever: a term's entries are m/m on slides and m/rad on hinges, |g_hinge| ≈ r |g_slide| for a
+        force acting r from the hinges' anchor. The bound s_i |g_i| Σ_j |g_j| / s_j is tight (≈ the number of
+        DoFs × g_i²) when s_i ∝ |g_i|, i.e. s_hinge = r · s_slide; one common weight instead bounds a hinge by
+        ≈ |g_hinge| · Σ|g_slide| ≈ g_hinge² / r — for the patella (r ≈ 15 mm) ~100× its stiffness. That surplus is
+        not only metric: with the cancellation of :meth:`cancel_and_commit` the implicit spring leaves a damping
+        h·K_bound on every DoF (MuJoCo's step solves with −K(q + h v_next), the cancellation adds back K q only),
+        ~20 N·m·s/rad on the patellar flexion hinge at dt 1 ms — the patella then crept towards its flexed
+        equilibrium with a ~3 s time constant and lagged the knee by ~10° at 30° in a 1 s ramp (measured).
         """
         dofs = np.asarray(dofs, dtype=np.int64)
-        self._weight[dofs] = self._weight[dofs].min()
+        shared = self._weight[dofs].min()
+        self._weight[dofs] = shared
+        if hinge_lever_m is not None:
+            if not hinge_lever_m > 0:
+                raise ValueError(f"hinge_lever_m must be > 0, got {hinge_lever_m!r}")
+            hinges = np.zeros(self.model.nv, dtype=bool)
+            hinges[self._dof[self._is_hinge[self.joint_ids]]] = True
+            self._weight[dofs[hinges[dofs]]] = shared * hinge_lever_m
 
     def begin(self) -> None:
         """Start collecting the terms of this step."""
