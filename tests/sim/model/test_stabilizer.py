@@ -120,3 +120,61 @@ def test_point_jacobian_rows_match_mj_jac() -> None:
         directions=n[None],
     )
     np.testing.assert_allclose(g[0], n @ jacp, atol=1e-12)
+
+
+def test_stabiliser_stiffness_leaves_a_damping_h_times_k() -> None:
+    # Why the patella's hinges need a tight bound (ImplicitStabilizer.share_weight): a free 28 g slider pushed by a
+    # constant 1 N with a stabiliser stiffness K but no real spring does not accelerate freely; MuJoCo's step uses
+    # −K(q + h·v_next) and the cancellation adds back K·q only, leaving −h·K·v: the slider creeps at v = F / (h·K).
+    dt, k_bound, force = 1e-3, 2.0e4, 1.0
+    xml = f"""<mujoco><option timestep="{dt}" integrator="discrete" gravity="0 0 0"/>
+    <worldbody><body name="b"><joint name="x" type="slide" axis="1 0 0"/>
+    <geom type="sphere" size="0.01" mass="0.028" contype="0" conaffinity="0"/></body></worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(m)
+    stab = ImplicitStabilizer(model=m, joint_ids=np.array([0]))
+
+    def cb(m_: mujoco.MjModel, d_: mujoco.MjData) -> None:
+        stab.begin()
+        d_.qfrc_passive[0] += force
+        stab.add_rank1(dofs=np.array([[0]]), g=np.array([[1.0]]), stiffness=np.array([k_bound]), damping=np.zeros(1))
+        stab.cancel_and_commit(data=d_)
+
+    mujoco.set_mjcb_passive(cb)
+    try:
+        mujoco.mj_forward(m, d)
+        for _ in range(2000):
+            mujoco.mj_step(m, d)
+    finally:
+        mujoco.set_mjcb_passive(None)
+    assert_no_mujoco_warnings(d)
+    assert d.qvel[0] == pytest.approx(force / (dt * k_bound), rel=0.02)  # 0.05 m/s, not 1/0.028 · 2 s = 71 m/s
+
+
+def test_hinge_lever_makes_the_bound_tight_on_a_bodys_hinges() -> None:
+    # One body with three slides and three hinges; a point force 15 mm from its anchor along y, acting along z:
+    # g = (0, 0, 1, r, 0, 0) (∂(p·z)/∂θx = r). Scaled Gershgorin with weights w: bound_i = w_i |g_i| Σ_j |g_j| / w_j.
+    xml = """<mujoco><option integrator="discrete" gravity="0 0 0"/><worldbody><body name="b">
+    <joint name="tx" type="slide" axis="1 0 0"/><joint name="ty" type="slide" axis="0 1 0"/>
+    <joint name="tz" type="slide" axis="0 0 1"/><joint name="rx" type="hinge" axis="1 0 0"/>
+    <joint name="ry" type="hinge" axis="0 1 0"/><joint name="rz" type="hinge" axis="0 0 1"/>
+    <inertial pos="0 0 0" mass="0.028" diaginertia="4e-6 4e-6 4e-6"/></body></worldbody></mujoco>"""
+    m = mujoco.MjModel.from_xml_string(xml)
+    r, k = 0.015, 1.0e5
+    g = np.array([[0.0, 0.0, 1.0, r, 0.0, 0.0]])
+    dofs = np.arange(6)[None, :]
+    bounds = {}
+    for lever in (None, r):
+        stab = ImplicitStabilizer(model=m, joint_ids=np.arange(6))
+        stab.share_weight(dofs=np.arange(6), hinge_lever_m=lever)
+        stab.begin()
+        stab.add_rank1(dofs=dofs, g=g, stiffness=np.array([k]), damping=np.zeros(1))
+        bounds[lever] = stab._k_diag.copy()
+    true_hinge = k * r**2  # the rank-1 term's own diagonal entry on rx
+    # One common weight: bound_rx = r (1 + r) k ≈ k r: 1/r + 1 ≈ 68× the true entry.
+    assert bounds[None][3] == pytest.approx(k * r * (1.0 + r))
+    assert bounds[None][3] / true_hinge > 60
+    # Hinge weight = slide weight × r: bound_rx = r·r (1/1 + r/r) k = 2 k r², bound_tz = 1 · (1 + r/r) k = 2 k.
+    assert bounds[r][3] == pytest.approx(2.0 * true_hinge)
+    assert bounds[r][2] == pytest.approx(2.0 * k)
+    assert np.all(bounds[r][[0, 1, 4, 5]] == 0.0)

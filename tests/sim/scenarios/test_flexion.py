@@ -50,6 +50,22 @@ def test_flexion_tracks_the_prescription_and_the_other_dofs_are_free(flexed: Pas
     assert max(pen.values()) < CYCLE.max_penetration_mm
 
 
+def test_patella_flexes_with_the_knee(flexed: PassiveFlexionResult) -> None:
+    # The patella rides the trochlea: from 0° to 30° of knee flexion it flexes relative to the femur by 14.5° in the
+    # Rajagopal 2016 model's patellofemoral coupling (REFERENCE_COUPLINGS, after in-vivo data) and never by more than
+    # the knee (its tendon ties its apex to the tibia). Band: 0.4–1.1 × the knee's 30°. Before the patella's
+    # stabiliser hinges were weighted by its lever it flexed 3.3° here (parametric knee, measured) and 3.5° on the Smith knee.
+    v = flexed.variants[0]
+    c = v.kinematics.columns
+    f = v.kinematics.flexion_deg
+    peak = int(np.argmax(f))
+    at30 = float(np.interp(30.0, f[: peak + 1], c["patella_rx_deg"][: peak + 1]))
+    change = at30 - float(c["patella_rx_deg"][0])
+    assert 0.4 * 30.0 <= change <= 1.1 * 30.0, change
+    doc = flexed.metrics()["variants"]["without_menisci"]["against_reference_couplings"]["patella_flexion_deg"]
+    assert doc["30"]["model_change_from_0_deg"] == pytest.approx(change, abs=0.5)
+
+
 def test_outputs_and_kinematics_csv(flexed: PassiveFlexionResult, tmp_path: Path) -> None:
     paths = {p.name for p in write_outputs(flexed, out_dir=tmp_path)}
     assert {
