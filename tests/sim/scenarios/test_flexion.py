@@ -54,7 +54,7 @@ def test_patella_flexes_with_the_knee(flexed: PassiveFlexionResult) -> None:
     # The patella rides the trochlea: from 0° to 30° of knee flexion it flexes relative to the femur by 14.5° in the
     # Rajagopal 2016 model's patellofemoral coupling (REFERENCE_COUPLINGS, after in-vivo data) and never by more than
     # the knee (its tendon ties its apex to the tibia). Band: 0.4–1.1 × the knee's 30°. Before the patella's
-    # stabiliser hinges were weighted by its lever it flexed 3.3° here (parametric knee, measured) and 3.5° on the Smith knee.
+    # stabiliser hinges were weighted by its lever it flexed 3.3° here (measured) and 3.5° on the Smith knee.
     v = flexed.variants[0]
     c = v.kinematics.columns
     f = v.kinematics.flexion_deg
