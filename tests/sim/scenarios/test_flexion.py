@@ -66,6 +66,31 @@ def test_patella_flexes_with_the_knee(flexed: PassiveFlexionResult) -> None:
     assert doc["30"]["model_change_from_0_deg"] == pytest.approx(change, abs=0.5)
 
 
+def test_smith2019_patella_tracks_the_trochlea(smith2019: Path) -> None:
+    # The Smith 2019 knee (converter), 0 → 60 → 0° in 4 s without menisci. Rajagopal 2016's coupling
+    # (REFERENCE_COUPLINGS): 14.5° / 42.8° of patellar flexion at 30° / 60° of knee flexion, i.e. 0.48 / 0.71 × the
+    # knee. Bands: 0.4–1.1 × at 30°, 0.5–1.0 × at 60°; and the patella must come back (within 5° of where it started)
+    # when the knee extends again. Before the fix (stabiliser lever weights) it flexed 3.5° / 5.8° and ended 14°
+    # extended, hooked under the distal femur.
+    from sim.geometry.smith2019 import convert
+
+    spec = PassiveFlexionSpec(
+        menisci="off", peak_flexion_deg=60.0, cycle_time_s=4.0, settle_time_s=0.05, record_rate_hz=10
+    )
+    result = run(convert(folder=smith2019), spec)
+    v = result.variants[0]
+    assert v.stats.warnings == {}
+    assert max(v.penetration_mm().values()) < spec.max_penetration_mm
+    c = v.kinematics.columns
+    f = v.kinematics.flexion_deg
+    peak = int(np.argmax(f))
+    rx = np.asarray(c["patella_rx_deg"])
+    change = {a: float(np.interp(a, f[: peak + 1], rx[: peak + 1])) - float(rx[0]) for a in (30.0, 60.0)}
+    assert 0.4 * 30.0 <= change[30.0] <= 1.1 * 30.0, change
+    assert 0.5 * 60.0 <= change[60.0] <= 1.0 * 60.0, change
+    assert abs(float(rx[-1]) - float(rx[0])) < 5.0, (rx[0], rx[-1])
+
+
 def test_outputs_and_kinematics_csv(flexed: PassiveFlexionResult, tmp_path: Path) -> None:
     paths = {p.name for p in write_outputs(flexed, out_dir=tmp_path)}
     assert {
