@@ -45,6 +45,14 @@ class ForceSnapshot:
     menisci: MeniscusState | None = None
 
 
+PATELLA_HINGE_LEVER_FACTOR = 2.0
+"""The patella's stabiliser hinge lever over its RMS attachment-site radius (ImplicitStabilizer.share_weight).
+*Measured* on the Smith 2019 knee, 10 s 0 → 90 → 0° without menisci: 1× lets the patella chatter on the trochlea
+on the way back from 90° (PF force jumping 55 ↔ 244 N between 20 ms samples, mean jump 4.1 N, PF penetration
+1.03 mm); 2× calms it (mean jump 1.4 N, PF ≤ 141 N, 0.71 mm) and lags ≤ 3° (patellar flexion at 60°: 39.1° rising,
+42.4° falling); 5× lags 8°; the common weight (∞) held the patella at 6° at 60°."""
+
+
 def _site_lever_m(model: mujoco.MjModel, body: int) -> float:
     """RMS distance (m) of the sites on ``body`` (its ligament and tendon attachments) from its frame origin."""
     pos = np.asarray(model.site_pos)[np.asarray(model.site_bodyid) == body]
@@ -114,13 +122,15 @@ class KneeForceField:
         # One stabiliser weight per bone (ImplicitStabilizer.share_weight): with 1/√M per DoF the tibia's hinges
         # carried ~500× their contact stiffness as implicit damping and the compartment split moved 4 % between
         # dt 1 and 0.25 ms (with one weight: 0.06 %); the patella's hinges ~4000× (it barely turned in flexion).
-        # The patella's hinges: weight × its lever (share_weight; the RMS distance of its attachment sites from
-        # its origin, ~15–20 mm), else their implicit damping h·K_bound holds its flexion back.
+        # The patella's hinges: weight × a lever (share_weight), else their implicit damping h·K_bound holds its
+        # flexion back. The lever: PATELLA_HINGE_LEVER_FACTOR × the RMS distance of its attachment sites from its
+        # origin (17 mm parametric, 19 mm Smith).
         if knee.tibia_joints:
             self.stabilizer.share_weight(dofs=m.jnt_dofadr[list(knee.tibia_joints.values())])
         if knee.patella_joints:
             self.stabilizer.share_weight(
-                dofs=m.jnt_dofadr[list(knee.patella_joints.values())], hinge_lever_m=_site_lever_m(m, knee.patella_body)
+                dofs=m.jnt_dofadr[list(knee.patella_joints.values())],
+                hinge_lever_m=PATELLA_HINGE_LEVER_FACTOR * _site_lever_m(m, knee.patella_body),
             )
         # Ligament Jacobian structure (static sparsity).
         ids = knee.ligament_tendons

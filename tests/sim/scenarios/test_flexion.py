@@ -75,8 +75,8 @@ def test_smith2019_patella_tracks_the_trochlea(smith2019: Path) -> None:
     from sim.geometry.smith2019 import convert
 
     spec = PassiveFlexionSpec(
-        menisci="off", peak_flexion_deg=60.0, cycle_time_s=4.0, settle_time_s=0.05, record_rate_hz=10
-    )
+        menisci="off", peak_flexion_deg=60.0, cycle_time_s=4.0, settle_time_s=0.5, record_rate_hz=10
+    )  # the 0.5 s settle lets the patella leave its MRI pose for its loaded one (~13° flexed) before the knee moves
     result = run(convert(folder=smith2019), spec)
     v = result.variants[0]
     assert v.stats.warnings == {}
