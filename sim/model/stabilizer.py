@@ -77,7 +77,8 @@ class ImplicitStabilizer:
         not only metric: with the cancellation of :meth:`cancel_and_commit` the implicit spring leaves a damping
         h·K_bound on every DoF (MuJoCo's step solves with −K(q + h v_next), the cancellation adds back K q only),
         ~20 N·m·s/rad on the patellar flexion hinge at dt 1 ms — the patella then crept towards its flexed
-        equilibrium with a ~3 s time constant and lagged the knee by ~10° at 30° in a 1 s ramp (measured).
+        equilibrium with a ~3 s time constant (measured, Smith knee: 5.5° after a 1 s ramp to 30° of knee flexion,
+        still creeping at 3°/s; 27.7° at equilibrium with the lever).
         """
         dofs = np.asarray(dofs, dtype=np.int64)
         shared = self._weight[dofs].min()
