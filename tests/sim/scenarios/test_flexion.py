@@ -50,6 +50,47 @@ def test_flexion_tracks_the_prescription_and_the_other_dofs_are_free(flexed: Pas
     assert max(pen.values()) < CYCLE.max_penetration_mm
 
 
+def test_patella_flexes_with_the_knee(flexed: PassiveFlexionResult) -> None:
+    # The patella rides the trochlea: from 0° to 30° of knee flexion it flexes relative to the femur by 14.5° in the
+    # Rajagopal 2016 model's patellofemoral coupling (REFERENCE_COUPLINGS, after in-vivo data) and never by more than
+    # the knee (its tendon ties its apex to the tibia). Band: 0.4–1.1 × the knee's 30°. Before the patella's
+    # stabiliser hinges were weighted by its lever it flexed 3.3° here (measured) and 3.5° on the Smith knee.
+    v = flexed.variants[0]
+    c = v.kinematics.columns
+    f = v.kinematics.flexion_deg
+    peak = int(np.argmax(f))
+    at30 = float(np.interp(30.0, f[: peak + 1], c["patella_rx_deg"][: peak + 1]))
+    change = at30 - float(c["patella_rx_deg"][0])
+    assert 0.4 * 30.0 <= change <= 1.1 * 30.0, change
+    doc = flexed.metrics()["variants"]["without_menisci"]["against_reference_couplings"]["patella_flexion_deg"]
+    assert doc["30"]["model_change_from_0_deg"] == pytest.approx(change, abs=0.5)
+
+
+def test_smith2019_patella_tracks_the_trochlea(smith2019: Path) -> None:
+    # The Smith 2019 knee (converter), 0 → 60 → 0° in 4 s without menisci. Rajagopal 2016's coupling
+    # (REFERENCE_COUPLINGS): 14.5° / 42.8° of patellar flexion at 30° / 60° of knee flexion, i.e. 0.48 / 0.71 × the
+    # knee. Bands: 0.4–1.1 × at 30°, 0.5–1.0 × at 60°; and the patella must come back (within 5° of where it started)
+    # when the knee extends again. Before the fix (stabiliser lever weights) it flexed 3.5° / 5.8° and ended 14°
+    # extended, hooked under the distal femur.
+    from sim.geometry.smith2019 import convert
+
+    spec = PassiveFlexionSpec(
+        menisci="off", peak_flexion_deg=60.0, cycle_time_s=4.0, settle_time_s=0.5, record_rate_hz=10
+    )  # the 0.5 s settle lets the patella leave its MRI pose for its loaded one (~13° flexed) before the knee moves
+    result = run(convert(folder=smith2019), spec)
+    v = result.variants[0]
+    assert v.stats.warnings == {}
+    assert max(v.penetration_mm().values()) < spec.max_penetration_mm
+    c = v.kinematics.columns
+    f = v.kinematics.flexion_deg
+    peak = int(np.argmax(f))
+    rx = np.asarray(c["patella_rx_deg"])
+    change = {a: float(np.interp(a, f[: peak + 1], rx[: peak + 1])) - float(rx[0]) for a in (30.0, 60.0)}
+    assert 0.4 * 30.0 <= change[30.0] <= 1.1 * 30.0, change
+    assert 0.5 * 60.0 <= change[60.0] <= 1.0 * 60.0, change
+    assert abs(float(rx[-1]) - float(rx[0])) < 5.0, (rx[0], rx[-1])
+
+
 def test_outputs_and_kinematics_csv(flexed: PassiveFlexionResult, tmp_path: Path) -> None:
     paths = {p.name for p in write_outputs(flexed, out_dir=tmp_path)}
     assert {
