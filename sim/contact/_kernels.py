@@ -287,15 +287,15 @@ def element_contacts(
     reference: np.ndarray,
     radius: np.ndarray,
     move_limit: float,
-    far_penetration: float,
-    candidate: np.ndarray,
+    reach_per_cell: float,
+    slack: np.ndarray,
     damping: float,
     d_max: float,
     inv_dt: np.ndarray,
     depth_prev: np.ndarray,
     depth: np.ndarray,
     with_blocks: bool,
-) -> None:
+) -> int:
     """Lumped contact of every meniscus element against one grid (``QuasiStaticMenisci._contacts``, one patch).
 
     Per element e: samples p = com + t + R·local (tibia frame) go to the grid frame by ``to_grid``; δ = max
@@ -316,17 +316,24 @@ def element_contacts(
         stiffness: k in N/m^e; exponent: e.
         gen (N, 6), blocks (N, 6, 6): accumulated into. force, slope (N,), point, normal (N, 3): written
         (NaN point/normal out of contact).
-        reference (N, 3, 4), radius (N,) m, move_limit cells, far_penetration m, candidate (S,): the culling of
-            :func:`lumped_sums_culled` per element — an element whose sample → index map moved by less than
-            ``move_limit`` cells since its last full lookup (``reference``, updated; NaN: never) looks up only its
-            candidate samples, those that were not farther than L × margin from the surface then (penetration ≥
-            ``far_penetration``; −inf: no culling). Skipped samples provably read no penetration: the result is
-            the full lookup's, bit for bit.
+        reference (N, 3, 4), radius (N,) m, move_limit cells, reach_per_cell m, slack (S,) m: exact culling per
+            element and sample. An element whose sample → index map moved by B < ``move_limit`` cells since its
+            last full lookup (``reference``, updated; NaN: never; B = ‖ΔM‖_F × radius + ‖Δt‖ bounds every
+            sample's move) looks up only the samples whose ``slack`` (their distance from the surface at that
+            full lookup, m; −inf: always look up) is at most ``reach_per_cell`` × B (+ round-off room):
+            ``reach_per_cell`` = L·h, L the Lipschitz constant of the grid's trilinear field (inf: no distance
+            culling), so a skipped sample's penetration is still ≤ −(slack − L·h·B) < 0. The bound grows with
+            the move instead of being the margin's from the start, so just after a full lookup only samples
+            about as close as the move look up again. Skipped samples provably read no penetration (max(pen, 0)
+            adds exact zeros): the result is the full lookup's, bit for bit.
         damping: B of eq 2-3, N·s/m, reached at d_max (m) through STEP(δ, 0, 0, d_max, B); inv_dt (1,): 1/Δt of
             the backward difference δ̇ = (δ − depth_prev) / Δt, 1/s (0: no damping, e.g. before the first step).
             The law is F = k δ^e + B(δ) δ̇, clipped at 0; its slope k e δ^(e−1) + B(δ)/Δt + B′(δ) δ̇ (≥ 0 in
             ``blocks``). depth (N,): written, each element's δ (0 out of contact), m.
         with_blocks: accumulate ``blocks`` (False: left untouched; a chord step that reuses its factor needs none).
+
+    Returns:
+        the number of samples looked up.
     """
     n = u.shape[0]
     ball = move_limit + 1.0
@@ -335,6 +342,7 @@ def element_contacts(
     r = to_grid
     m = np.empty((3, 4))
     h = 1.0 / inv_spacing
+    looked_up = 0
     for el in range(n):
         cx = com[el, 0] + u[el, 0]
         cy = com[el, 1] + u[el, 1]
@@ -354,19 +362,22 @@ def element_contacts(
             for j in range(3):
                 turned += (m[i, j] - reference[el, i, j]) ** 2
             moved += (m[i, 3] - reference[el, i, 3]) ** 2
-        refresh = not (math.sqrt(turned) * radius[el] + math.sqrt(moved) < move_limit)
+        bound = math.sqrt(turned) * radius[el] + math.sqrt(moved)
+        refresh = not (bound < move_limit)
         if refresh:
             for i in range(3):
                 for j in range(4):
                     reference[el, i, j] = m[i, j]
+        reach = reach_per_cell * (bound + 1e-6) + 1e-9  # m; the room covers round-off in the bound and lookups
         wsum = 0.0
         deepest = 0.0
         q0 = 0.0
         q1 = 0.0
         q2 = 0.0
         for s in range(starts[el], starts[el + 1]):
-            if not (refresh or candidate[s]):
+            if not refresh and slack[s] > reach:
                 continue
+            looked_up += 1
             lx = local[s, 0]
             ly = local[s, 1]
             lz = local[s, 2]
@@ -375,9 +386,10 @@ def element_contacts(
             g2 = m20 * lx + m21 * ly + m22 * lz + m23
             pen = _penetration(cells, 0.0, cell_strides, upper, g0, g1, g2)
             if refresh:
+                # the move ball (and the sentinel ring a cell beyond it) inside the grid: the Lipschitz bound holds
                 inside = min(g0, g1, g2) >= 1.0 + ball
                 inside = inside and g0 <= upper[0] - ball and g1 <= upper[1] - ball and g2 <= upper[2] - ball
-                candidate[s] = not (inside and pen < far_penetration)
+                slack[s] = -pen if inside and reach_per_cell < np.inf else -np.inf
             w = max(pen, 0.0)
             wsum += w
             q0 += w * g0
@@ -443,6 +455,7 @@ def element_contacts(
             for i in range(3):
                 point[el, i] = np.nan
                 normal[el, i] = np.nan
+    return looked_up
 
 
 @njit(cache=True)

@@ -957,6 +957,17 @@ def culling_limits(*, grid: SignedDistanceGrid, margin_m: float | None) -> tuple
     return float(move_cells), float(far)
 
 
+def culling_reach_per_cell(*, grid: SignedDistanceGrid, margin_m: float | None) -> float:
+    """L·h (m of distance per grid cell moved), L the Lipschitz constant of the grid's trilinear field: the most a
+    sample's distance can change per cell it moves (the meniscus element lookups' per-sample culling bound,
+    ``sim.contact._kernels.element_contacts``); inf (no distance culling) without culling or when the grid is not
+    ≈ √3-Lipschitz, as :func:`culling_limits`."""
+    if margin_m is None:
+        return float(np.inf)
+    lipschitz = grid.lipschitz_constant()
+    return float(lipschitz * grid.spacing_m) if lipschitz < 2.0 else float(np.inf)
+
+
 def _check_patch(patch: ContactPatch, *, grids: Mapping[str, SignedDistanceGrid], nbody: int) -> None:
     where = f"patch {patch.name!r}"
     points = np.asarray(patch.points_a_m)

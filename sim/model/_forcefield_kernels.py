@@ -24,7 +24,7 @@ import sim.model._stabilizer_kernels as _stabilizer_kernels
 from sim.contact._kernels import affine_maps, lumped_forces, lumped_sums, lumped_sums_culled
 from sim.forces._kernels import ligament_arrays
 from sim.kernel_cache import refresh_if_sources_changed
-from sim.model._qs_kernels import chord_step, evaluate, finish_step, levenberg_marquardt
+from sim.model._qs_kernels import chord_step, contact_blocks, evaluate, finish_step, levenberg_marquardt
 from sim.model._stabilizer_kernels import _accumulate, add_point_terms
 
 __all__ = ["KERNEL_SOURCES", "base_forces", "commit", "knee_forces", "knee_forces_with_menisci", "menisci_forces"]
@@ -193,11 +193,8 @@ def menisci_forces(
         spring_out, r, femur_wrench, not reuse,
     )  # fmt: skip
     iterations = 1
-    if worst > limit and reuse:  # out of balance: the iteration needs the blocks after all
-        worst = evaluate(
-            u, com, pose, femur_patch, tibia_patch, springs, elastic, band, rot, gen, blocks, femur_out,
-            tibia_out, spring_out, r, femur_wrench, True,
-        )  # fmt: skip
+    if worst > limit and reuse:  # out of balance: the iteration needs the blocks after all (from the outputs: no
+        contact_blocks(u, com, femur_out, tibia_out, blocks)  # second lookup of every sample)
     if worst > limit:
         status, iterations, worst = levenberg_marquardt(
             u, com, pose, femur_patch, tibia_patch, springs, base, elastic, band, lam, settings, factor,

@@ -26,6 +26,7 @@ __all__ = [
     "block_factor",
     "block_solve",
     "chord_step",
+    "contact_blocks",
     "evaluate",
     "finish_step",
     "levenberg_marquardt",
@@ -377,6 +378,35 @@ def _element_contacts(
 
 
 @njit(cache=True)
+def contact_blocks(
+    u: np.ndarray, com: np.ndarray, femur_out: tuple[Any, ...], tibia_out: tuple[Any, ...], blocks: np.ndarray
+) -> None:
+    """The contact blocks (N, 6, 6) of an evaluation that left them out (``evaluate(..., with_blocks=False)``),
+    from its per-element outputs (force, dF/dδ, point, normal, depth): Σ over the femur then the tibia contacts of
+    dF/dδ·g gᵀ with g = [n, (point − c) × n], c = com + t — the same operations in the same order as
+    :func:`sim.contact._kernels.element_contacts`, so the blocks are its own bit for bit, without looking a sample
+    up again (an in-balance step that turns out of balance needs them for its iteration)."""
+    blocks[:, :, :] = 0.0
+    for out in (femur_out, tibia_out):
+        slope, point, normal, depth = out[1], out[2], out[3], out[4]
+        for el in range(u.shape[0]):
+            if not depth[el] > 0.0:
+                continue
+            cx = com[el, 0] + u[el, 0]
+            cy = com[el, 1] + u[el, 1]
+            cz = com[el, 2] + u[el, 2]
+            nx, ny, nz = normal[el, 0], normal[el, 1], normal[el, 2]
+            ax = point[el, 0] - cx
+            ay = point[el, 1] - cy
+            az = point[el, 2] - cz
+            g = (nx, ny, nz, ay * nz - az * ny, az * nx - ax * nz, ax * ny - ay * nx)
+            k = slope[el]
+            for i in range(6):
+                for j in range(6):
+                    blocks[el, i, j] += k * g[i] * g[j]
+
+
+@njit(cache=True)
 def evaluate(
     u: np.ndarray,
     com: np.ndarray,
@@ -402,7 +432,7 @@ def evaluate(
     loads out (L, 6)) — the links exact for large rotations (``sim.forces._link_kernels``).
 
     Patches as tuples (local, bounds, origin, inv_spacing, cells, cell_strides, shape, gradient_rows,
-    node_strides, stiffness, exponent, culling state: reference, radius, move limit, far penetration, candidate,
+    node_strides, stiffness, exponent, culling state: reference, radius, move limit, reach per cell, slack,
     damping: B N·s/m, d_max m, inv_dt (2,) [1/Δt in use, 1/Δt], depth of the last step (N,)), their outputs (force,
     slope, point, normal, depth); springs (element, local, anchor_element, anchor_local, stiffness, rest_length,
     stiffness + damping/Δt, damping, inv_dt (2,), lengths of the last step) and their outputs (tension, gb, ga,
@@ -575,7 +605,7 @@ def finish_step(
 
 
 refresh_if_sources_changed(
-    kernels=[_element_contacts, evaluate, levenberg_marquardt],
+    kernels=[_element_contacts, evaluate, levenberg_marquardt, contact_blocks],
     sources=[Path(__file__), Path(_contact_kernels.__file__ or ""), Path(_link_kernels.__file__ or "")],
     name="qs_kernels",
 )

@@ -28,7 +28,7 @@ import scipy.linalg.lapack
 from numpy.typing import NDArray
 
 from sim.contact._lookup import GridTables, grid_tables, penetration
-from sim.contact.patches import DEFAULT_CULL_MARGIN_M, culling_limits
+from sim.contact.patches import DEFAULT_CULL_MARGIN_M, culling_limits, culling_reach_per_cell
 from sim.contact.sdf import SignedDistanceGrid
 from sim.forces.contact_law import _contact_law_arrays
 from sim.forces.field_link import FieldLinks, field_link_wrenches
@@ -65,15 +65,16 @@ class ElementPatches:
     node_strides: IntArray = field(init=False)
     """(3,) node strides of the flattened gradient field."""
     cull_margin_m: float = DEFAULT_CULL_MARGIN_M
-    """Culling of the compiled lookup (``sim.contact._kernels.element_contacts``): samples farther than L × this
-    from the surface are skipped until their element has moved by it (exact; off when the grid is not
-    L ≈ √3-Lipschitz)."""
+    """Culling of the compiled lookup (``sim.contact._kernels.element_contacts``): an element is looked up in full
+    again once it may have moved by this; in between, a sample is skipped while its distance from the surface at
+    the last full lookup exceeds L × the move since (exact; off when the grid is not L ≈ √3-Lipschitz)."""
     reference: FloatArray = field(init=False)
     """(N, 3, 4) each element's sample → grid-index map at its last full lookup (NaN: none yet)."""
     radius_m: FloatArray = field(init=False)
     """(N,) largest sample distance from each element's rest COM, m."""
-    candidate: NDArray[np.bool_] = field(init=False)
-    """(S,) samples near enough to the surface at their element's last full lookup."""
+    slack_m: FloatArray = field(init=False)
+    """(S,) each sample's distance from the surface at its element's last full lookup, m (−inf: always looked
+    up — off the grid's interior, or no distance culling)."""
     damping_Ns_per_m: float = 0.0
     """B of eq 2-3 (N·s/m), reached at ``d_max_m`` through STEP(δ, 0, 0, d_max, B); 0 = undamped."""
     d_max_m: float = 1e-4
@@ -82,14 +83,16 @@ class ElementPatches:
     inv_dt: FloatArray = field(init=False)
     """(2,) [1/Δt in use (0 until a step has finished), 1/Δt] of the damper, 1/s."""
     move_limit_cells: float = field(init=False)
-    far_penetration_m: float = field(init=False)
+    reach_per_cell_m: float = field(init=False)
+    """L·h: the most a sample's distance changes per grid cell it moves, m (inf: no distance culling)."""
 
     def __post_init__(self) -> None:
         self.tables = grid_tables(self.grid)  # shared fast trilinear tables (sim/contact/_lookup.py)
         self.reference = np.full((len(self.starts), 3, 4), np.nan)
         self.radius_m = np.maximum.reduceat(np.linalg.norm(self.local_m, axis=1), self.starts)
-        self.candidate = np.ones(len(self.element), dtype=bool)
-        self.move_limit_cells, self.far_penetration_m = culling_limits(grid=self.grid, margin_m=self.cull_margin_m)
+        self.slack_m = np.full(len(self.element), -np.inf)
+        self.move_limit_cells, _ = culling_limits(grid=self.grid, margin_m=self.cull_margin_m)
+        self.reach_per_cell_m = culling_reach_per_cell(grid=self.grid, margin_m=self.cull_margin_m)
         self.bounds = np.append(self.starts, len(self.element)).astype(np.int64)
         self.local_m = np.ascontiguousarray(self.local_m, dtype=np.float64)
         self.shape = np.asarray(self.tables.shape, dtype=np.int64)
@@ -287,8 +290,8 @@ class QuasiStaticMenisci:
                 p.reference,
                 p.radius_m,
                 float(p.move_limit_cells),
-                float(p.far_penetration_m),
-                p.candidate,
+                float(p.reach_per_cell_m),
+                p.slack_m,
                 float(p.damping_Ns_per_m),
                 float(p.d_max_m),
                 p.inv_dt,

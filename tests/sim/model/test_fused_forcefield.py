@@ -195,11 +195,14 @@ def test_sampler_derived_series_equal_the_snapshots(
         np.testing.assert_allclose(sampler.array(name), np.array(values), rtol=0, atol=1e-12, err_msg=name)
 
 
+@pytest.mark.parametrize("motion", ["creep and jump", "straight into the femur"])
 def test_culled_element_lookup_is_identical_to_the_full_lookup(
-    default_spec: KneeModelSpec, parametric_geometry: KneeGeometry
+    default_spec: KneeModelSpec, parametric_geometry: KneeGeometry, motion: str
 ) -> None:
-    """The loaded knee's elements creep and jump (culled lookups in between, full ones when an element moved by the
-    margin): the culled compiled lookup gives the full lookup's forces, points and stiffness bit for bit."""
+    """The loaded knee's elements creep and jump, or are pushed steadily up into the femur (the per-sample bound
+    then tight: samples reach the surface as the move does; culled lookups in between, full ones when an element
+    moved by the margin): the culled compiled lookup gives the full lookup's forces, points and stiffness bit for
+    bit."""
     from sim.contact._kernels import element_contacts
     from sim.model._qs_kernels import rotation_matrices
 
@@ -209,35 +212,42 @@ def test_culled_element_lookup_is_identical_to_the_full_lookup(
     settled_under_load(knee)
     pose = knee.forces._qs_scratch[7].copy()
     femur = qs.patches[qs._femur_patch]
-    assert np.isfinite(femur.far_penetration_m)  # the parametric grids are exact distance fields
+    assert np.isfinite(femur.reach_per_cell_m)  # the parametric grids are exact distance fields
     n = qs.n_elements
     rng = np.random.default_rng(11)
-    state = (np.full((n, 3, 4), np.nan), np.ones(len(femur.element), dtype=bool))
+    state = (np.full((n, 3, 4), np.nan), np.full(len(femur.element), -np.inf))
     skipped = 0
     u = qs.u.copy()
     for step in range(40):
-        u = u + rng.normal(scale=3e-4 if step % 10 == 0 else 2e-5, size=u.shape) * np.r_[np.ones(3), np.full(3, 0.05)]
+        if motion == "creep and jump":
+            scale = 3e-4 if step % 10 == 0 else 2e-5
+            u = u + rng.normal(scale=scale, size=u.shape) * np.r_[np.ones(3), np.full(3, 0.05)]
+        else:  # 0.03 mm per lookup along +z (tibia frame, towards the femur): 1.2 mm in all, past two full lookups
+            u[:, 2] += 3e-5
         rot = rotation_matrices(np.ascontiguousarray(u[:, 3:]))
         results = []
         for culled in (True, False):
             out = (np.zeros((n, 6)), np.zeros((n, 6, 6)), np.empty(n), np.empty(n), np.empty((n, 3)), np.empty((n, 3)))
             t = femur.tables
-            element_contacts(
+            looked_up = element_contacts(
                 u, rot, qs.com_m, femur.local_m, femur.bounds, pose, femur.grid.origin_m, 1.0 / femur.grid.spacing_m,
                 t.cells, t.cell_strides, femur.shape, t.gradient_rows, femur.node_strides, float(femur.stiffness),
                 float(femur.exponent), *out,
                 state[0] if culled else np.full((n, 3, 4), np.nan), femur.radius_m, femur.move_limit_cells,
-                femur.far_penetration_m if culled else -np.inf,
-                state[1] if culled else np.ones(len(femur.element), dtype=bool),
+                femur.reach_per_cell_m if culled else np.inf,
+                state[1] if culled else np.full(len(femur.element), -np.inf),
                 float(femur.damping_Ns_per_m), float(femur.d_max_m), femur.inv_dt, femur.depth_prev, np.empty(n),
                 True,
             )  # fmt: skip
             results.append(out)
+            if culled:
+                skipped += len(femur.element) - looked_up
+            else:
+                assert looked_up == len(femur.element)
         for a, b in zip(*results, strict=True):
             np.testing.assert_array_equal(a, b)
-        skipped += int((~state[1]).sum())
         assert results[1][2].max() > 0.0  # elements are in contact
-    assert skipped > 40 * 100  # the culling does skip samples
+    assert skipped > 40 * 50  # the culling does skip samples
 
 
 @pytest.mark.parametrize("fused", [True, False])
