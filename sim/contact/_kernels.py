@@ -295,6 +295,8 @@ def element_contacts(
     depth_prev: np.ndarray,
     depth: np.ndarray,
     with_blocks: bool,
+    clearance: np.ndarray,
+    near_cells: float,
 ) -> int:
     """Lumped contact of every meniscus element against one grid (``QuasiStaticMenisci._contacts``, one patch).
 
@@ -324,8 +326,12 @@ def element_contacts(
             ``reach_per_cell`` = L·h, L the Lipschitz constant of the grid's trilinear field (inf: no distance
             culling), so a skipped sample's penetration is still ≤ −(slack − L·h·B) < 0. The bound grows with
             the move instead of being the margin's from the start, so just after a full lookup only samples
-            about as close as the move look up again. Skipped samples provably read no penetration (max(pen, 0)
-            adds exact zeros): the result is the full lookup's, bit for bit.
+            about as close as the move look up again. And, needing no Lipschitz bound (grids with masked nodes):
+            a sample whose nearest node has a ``clearance`` (cells to the nearest cell where the trilinear
+            distance can be ≤ 0, ``sim.contact._lookup``; (nodes,)) of at least ``near_cells`` (margin + √3/2)
+            stays out of every such cell until its element has moved by the margin (slack +inf). Skipped samples
+            provably read no penetration (max(pen, 0) adds exact zeros): the result is the full lookup's, bit for
+            bit.
         damping: B of eq 2-3, N·s/m, reached at d_max (m) through STEP(δ, 0, 0, d_max, B); inv_dt (1,): 1/Δt of
             the backward difference δ̇ = (δ − depth_prev) / Δt, 1/s (0: no damping, e.g. before the first step).
             The law is F = k δ^e + B(δ) δ̇, clipped at 0; its slope k e δ^(e−1) + B(δ)/Δt + B′(δ) δ̇ (≥ 0 in
@@ -386,10 +392,20 @@ def element_contacts(
             g2 = m20 * lx + m21 * ly + m22 * lz + m23
             pen = _penetration(cells, 0.0, cell_strides, upper, g0, g1, g2)
             if refresh:
+                # nearest node of the unshifted index g − 1, clipped into the grid (as lumped_sums_culled)
+                n0 = _clip_cell(math.floor(g0 - 0.5), upper[0] - 1.0)
+                n1 = _clip_cell(math.floor(g1 - 0.5), upper[1] - 1.0)
+                n2 = _clip_cell(math.floor(g2 - 0.5), upper[2] - 1.0)
+                node = int(n0) * node_strides[0] + int(n1) * node_strides[1] + int(n2) * node_strides[2]
                 # the move ball (and the sentinel ring a cell beyond it) inside the grid: the Lipschitz bound holds
                 inside = min(g0, g1, g2) >= 1.0 + ball
                 inside = inside and g0 <= upper[0] - ball and g1 <= upper[1] - ball and g2 <= upper[2] - ball
-                slack[s] = -pen if inside and reach_per_cell < np.inf else -np.inf
+                if clearance[node] >= near_cells:
+                    slack[s] = np.inf
+                elif inside and reach_per_cell < np.inf:
+                    slack[s] = -pen
+                else:
+                    slack[s] = -np.inf
             w = max(pen, 0.0)
             wsum += w
             q0 += w * g0

@@ -373,7 +373,7 @@ def _element_contacts(
     element_contacts(
         u, rot, com, patch[0], patch[1], to_grid, patch[2], patch[3], patch[4], patch[5], patch[6], patch[7],
         patch[8], patch[9], patch[10], gen, blocks, out[0], out[1], out[2], out[3], patch[11], patch[12], patch[13],
-        patch[14], patch[15], patch[16], patch[17], patch[18], patch[19], out[4], with_blocks,
+        patch[14], patch[15], patch[16], patch[17], patch[18], patch[19], out[4], with_blocks, patch[20], patch[21],
     )  # fmt: skip
 
 
@@ -433,7 +433,8 @@ def evaluate(
 
     Patches as tuples (local, bounds, origin, inv_spacing, cells, cell_strides, shape, gradient_rows,
     node_strides, stiffness, exponent, culling state: reference, radius, move limit, reach per cell, slack,
-    damping: B N·s/m, d_max m, inv_dt (2,) [1/Δt in use, 1/Δt], depth of the last step (N,)), their outputs (force,
+    damping: B N·s/m, d_max m, inv_dt (2,) [1/Δt in use, 1/Δt], depth of the last step (N,), node clearance
+    (nodes,) cells, near cells), their outputs (force,
     slope, point, normal, depth); springs (element, local, anchor_element, anchor_local, stiffness, rest_length,
     stiffness + damping/Δt, damping, inv_dt (2,), lengths of the last step) and their outputs (tension, gb, ga,
     length). The dampers act through backward differences against the last finished step (:func:`finish_step`).

@@ -85,6 +85,8 @@ class ElementPatches:
     move_limit_cells: float = field(init=False)
     reach_per_cell_m: float = field(init=False)
     """L·h: the most a sample's distance changes per grid cell it moves, m (inf: no distance culling)."""
+    near_cells: float = field(init=False)
+    """Clearance (cells) a sample's nearest node needs for the sample to be skipped until the next full lookup."""
 
     def __post_init__(self) -> None:
         self.tables = grid_tables(self.grid)  # shared fast trilinear tables (sim/contact/_lookup.py)
@@ -93,6 +95,10 @@ class ElementPatches:
         self.slack_m = np.full(len(self.element), -np.inf)
         self.move_limit_cells, _ = culling_limits(grid=self.grid, margin_m=self.cull_margin_m)
         self.reach_per_cell_m = culling_reach_per_cell(grid=self.grid, margin_m=self.cull_margin_m)
+        # clearance test: a node this many cells from every cell that can read ≤ 0 keeps its samples out of contact
+        # until they have moved by the margin (nearest-node rounding √3/2; as ContactModel's)
+        margin_cells = np.inf if self.cull_margin_m is None else self.cull_margin_m / self.grid.spacing_m
+        self.near_cells = float(margin_cells + 0.5 * np.sqrt(3.0))
         self.bounds = np.append(self.starts, len(self.element)).astype(np.int64)
         self.local_m = np.ascontiguousarray(self.local_m, dtype=np.float64)
         self.shape = np.asarray(self.tables.shape, dtype=np.int64)
@@ -296,6 +302,8 @@ class QuasiStaticMenisci:
                 float(p.d_max_m),
                 p.inv_dt,
                 p.depth_prev,
+                p.tables.clearance,
+                float(p.near_cells),
             )
             for p in (self.patches[self._femur_patch], self.patches[self._tibia_patch])
         )

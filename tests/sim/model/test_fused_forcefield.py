@@ -237,7 +237,7 @@ def test_culled_element_lookup_is_identical_to_the_full_lookup(
                 femur.reach_per_cell_m if culled else np.inf,
                 state[1] if culled else np.full(len(femur.element), -np.inf),
                 float(femur.damping_Ns_per_m), float(femur.d_max_m), femur.inv_dt, femur.depth_prev, np.empty(n),
-                True,
+                True, t.clearance, femur.near_cells if culled else np.inf,
             )  # fmt: skip
             results.append(out)
             if culled:
