@@ -413,8 +413,8 @@ Erkman 1975; Shrive et al. 1978; Seedhom & Hargreaves 1979; Ahmed & Burke 1983: 
 extension, the lateral meniscus carrying at least as much as the medial) and the thesis's z reduction (Table 3.2
 RMS/NRMS: ≈ 0.33 mm). 'calibrated-load-share-smith2019' is the same scan on the Smith 2019 knee (the converter
 ``sim.geometry.smith2019`` selects it; ``benchmarks/meniscus_contact_scan.py --spec KNEE --k 100 200 300 500``,
-menisci seated with ``seating_fill_max_mm`` = 4): share 35.5 / 43.8 / 49.3 / 55.8 %, lateral > medial throughout,
-z change −0.37 / −0.41 / −0.45 / −0.48 mm; 200 N/mm^e is in the band and nearest the thesis's z."""
+menisci seated with ``seating_fill_max_mm`` = 4): share 35.5 / 43.6 / 49.5 / 55.4 %, lateral > medial throughout,
+z change −0.37 / −0.42 / −0.45 / −0.49 mm; 200 N/mm^e is in the band and nearest the thesis's z."""
 
 
 class Contact(_Spec):
@@ -437,8 +437,8 @@ class Contact(_Spec):
     meniscus_preset: Literal["calibrated-load-share", "thesis-table-3.2", "calibrated-load-share-smith2019"] = Field(
         default="calibrated-load-share",
         description="Where the meniscus law comes from when `meniscus` is not given: 'calibrated-load-share' "
-        "(100 N/mm^e, 2.07, 0.1 N·s/mm: the menisci carry 47.5 % of an 800 N compression of the default knee, "
-        "lateral ≥ medial, and cut the load-point z by 0.35 mm — published intact shares ~50 %, thesis ≈ 0.33 mm; "
+        "(100 N/mm^e, 2.07, 0.1 N·s/mm: the menisci carry 48 % of an 800 N compression of the default knee, "
+        "lateral ≥ medial, and cut the load-point z by 0.36 mm — published intact shares ~50 %, thesis ≈ 0.33 mm; "
         "benchmarks/meniscus_contact_scan.py), 'thesis-table-3.2' (19 N/mm^e, 3.37, 0.1 N·s/mm: 11 % of the load) or "
         "'calibrated-load-share-smith2019' (200 N/mm^e, 2.07, 0.1 N·s/mm: the same scan on the Smith 2019 knee, 44 % "
         "of the load; the Smith 2019 converter selects it).",

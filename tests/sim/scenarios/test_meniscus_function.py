@@ -65,7 +65,7 @@ def test_the_smith2019_menisci_carry_half_the_load(smith2019: Path) -> None:
     """The MRI knee as converted (menisci seated with gaps ≤ 4 mm filled, its calibrated meniscus law): 40–70 %,
     lateral ≥ medial, z cut of the thesis's order; and the menisci take over part of the anterior restraint the ACL
     gives alone without them (the plateau's slope turns the compression into anterior tibial shear). Measured:
-    43.8 % (16.8 / 27.0), −0.41 mm; ACL 42 N with, 106 N without menisci."""
+    43.6 % (16.6 / 27.0), −0.42 mm; ACL 42 N with, 106 N without menisci."""
     metrics = run(convert(folder=smith2019), CompressionSpec(menisci="both")).metrics()
     with_, without = metrics["variants"]["with_menisci"], metrics["variants"]["without_menisci"]
     share = with_["meniscus_axial_load_share_at_peak_pct"]
