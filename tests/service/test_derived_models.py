@@ -94,8 +94,9 @@ def test_mesh_knee_calibrated_once_then_reused(smith2019: Path, tmp_path: Path) 
     spec_file = tmp_path / "smith.json"
     spec_file.write_text(convert(folder=smith2019).model_dump_json())
     calibration = json.loads((REPO / "scripts" / "smoke" / "meniscus-calibration.json").read_text())["scenario"]
-    # The smoke spec's 4 mm FE mesh has no vertex in the Smith medial horns ("horn_fixed selects no mesh vertex").
-    calibration["fe_element_size_mm"] = 3.0
+    # The smoke spec's 4 mm FE mesh (and a 3 mm one) has no vertex in a Smith medial horn element's 2.1 mm arc:
+    # refused naming fe_element_size_mm (sim/calibration/meniscus_case.py); 2 mm clamps both horns.
+    calibration["fe_element_size_mm"] = 2.0
     with running_service(data_dir=tmp_path / "data", workers=1) as service:
         token = service.token("carol")
         upload = kneesim("model", "upload", str(spec_file), env=service.cli_env(token), timeout=600)
