@@ -128,15 +128,26 @@ def main() -> None:
         f"one step (CPU time of this thread): compiled loop {loop_step * 1e6:.0f} µs -> {1e-3 / loop_step:.2f}× real "
         f"time at dt 1 ms; mj_step with the fused callback {step * 1e6:.0f} µs -> {1e-3 / step:.2f}×"
     )
-    # Issue 10 item 9: does the step set the answer? The compression at dt and at dt / 4 (figures at peak load).
-    check = step_refinement(model=spec, scenario=CompressionSpec(), refine=4)
-    print(f"time step check: {check['timestep_ms']:g} ms against {check['fine_timestep_ms']:g} ms (target ≤ 2 %)")
+    # Issue 10 item 9: does the step set the answer? The compression at dt and at dt / 4 (figures at peak load),
+    # and at dt with the meniscus balance limit / 5: what the solver's own tolerance resolves.
+    check = step_refinement(model=spec, scenario=CompressionSpec(), refine=4, tighten=5.0)
+    print(
+        f"time step check: {check['timestep_ms']:g} ms against {check['fine_timestep_ms']:g} ms (target ≤ 2 %); "
+        f"'tolerance' = the same {check['timestep_ms']:g} ms run with the meniscus balance limit "
+        f"{check['tight_meniscus_balance_N']:g} N"
+    )
+    print(f"  {'figure':34s} {'dt':>10s} {'dt / 4':>10s}     step diff  tolerance diff")
     for name, row in check["figures"].items():
+        flag = (
+            ""
+            if row["difference_percent"] <= 2.0
+            else ("  (step ≤ tolerance)" if row["step_within_tolerance"] else "  STEP-LIMITED")
+        )
         print(
             f"  {name:34s} {row['coarse']:10.4f} {row['fine']:10.4f} {row['unit']:3s} "
-            f"difference {row['difference_percent']:6.2f} %"
+            f"{row['difference_percent']:6.2f} %  {row['tolerance_difference_percent']:6.2f} %{flag}"
         )
-    print(f"  largest difference {check['max_difference_percent']:.2f} %")
+    print(f"  largest step difference {check['max_difference_percent']:.2f} %")
     if args.profile:
         prof = cProfile.Profile(time.thread_time)
         with forces.installed():
