@@ -204,15 +204,49 @@ class LaxitySpec(_Spec):
         description="Where the drawer force acts on the tibia, tibia frame, mm (default: 30 mm below the origin).",
     )
     ramp_time_s: FiniteFloat = Field(default=0.5, gt=0, le=60, description="Ramp of each load from zero to full, s.")
-    hold_time_s: FiniteFloat = Field(default=0.3, ge=0, le=60, description="Hold at full load before it is read, s.")
+    hold_time_s: FiniteFloat = Field(
+        default=0.3,
+        ge=0,
+        le=60,
+        description="Shortest hold at full load before it is read, s; the hold goes on until the tibia is still "
+        "(still_rate_mm_per_s, still_rate_deg_per_s) or max_hold_time_s has passed.",
+    )
     flexion_rate_deg_per_s: FiniteFloat = Field(
         default=45.0, gt=0, le=500, description="Rate at which the knee is moved between the test angles, deg/s."
     )
-    settle_time_s: FiniteFloat = Field(default=0.3, ge=0, le=10, description="Settling at each angle before a test, s.")
+    settle_time_s: FiniteFloat = Field(
+        default=0.3,
+        ge=0,
+        le=10,
+        description="Shortest settling at each angle and after each release before the next test, s; goes on until "
+        "the tibia is still or max_hold_time_s has passed.",
+    )
+    max_hold_time_s: FiniteFloat = Field(
+        default=5.0,
+        ge=0,
+        le=120,
+        description="Longest hold at full load and longest settling, s. A state read before the tibia is still is "
+        "flagged in the metrics (still: false) with its creep rate.",
+    )
+    still_rate_mm_per_s: FiniteFloat = Field(
+        default=0.05,
+        gt=0,
+        le=100,
+        description="The tibia is still when its origin moves slower than this, mm/s (over 0.2 s, femur frame) …",
+    )
+    still_rate_deg_per_s: FiniteFloat = Field(
+        default=0.05, gt=0, le=100, description="… and it turns slower than this, deg/s (over the same 0.2 s)."
+    )
     loads: StabilisingLoads = Field(default_factory=StabilisingLoads, description="Stabilising loads.")
     gravity: StrictBool = Field(default=False, description="Apply gravity (off by default).")
     menisci: Literal["on", "off", "both"] = Field(default="off", description="Run with the menisci, without, or both.")
     record_rate_hz: FiniteFloat = Field(default=50.0, gt=1, le=1000, description="Output sample rate, Hz.")
+
+    @model_validator(mode="after")
+    def _holds(self) -> LaxitySpec:
+        if self.max_hold_time_s < max(self.hold_time_s, self.settle_time_s):
+            raise ValueError("max_hold_time_s must be at least hold_time_s and settle_time_s")
+        return self
 
 
 class LigamentEnvelopeSpec(_Spec):

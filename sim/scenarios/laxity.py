@@ -4,9 +4,15 @@ Femur fixed; tibial flexion prescribed (sim/scenarios/flexion_drive.py), the oth
 free, the passive-flexion stabilising loads on. At each angle (default 0, 30, 60, 90°) the knee settles, then each
 load is ramped from zero, held, read, and released, one at a time: anterior / posterior drawer (±100 N along the
 tibia's y axis at ``drawer_point_mm``), varus / valgus (±10 N·m about the tibia's y axis), internal / external
-(±5 N·m about its z axis). N·m are SI already (no conversion). The envelope is each load's change of tibial pose
-from the unloaded state at that angle; every bundle's length and force are kept over the whole test (its samples
-are the envelope of poses ``kneesim ligaments from-envelope`` takes: ``envelope.csv``).
+(±5 N·m about its z axis). N·m are SI already (no conversion). Every hold (at full load, and the settling before
+each test) lasts at least its spec time and then until the tibia is still — origin slower than
+``still_rate_mm_per_s`` and rotation slower than ``still_rate_deg_per_s`` over 0.2 s — at most ``max_hold_time_s``:
+with the menisci the knee creeps for seconds under a 5 N·m moment (Smith 2019, 30°: internal rotation 4.5° after
+the former fixed 0.5 s ramp + 0.3 s hold, 10.3° with 3× those times, 14.9° with 10×; without menisci 13.2 / 12.4°),
+so a fixed hold read the damping, not the laxity. A state read while still creeping is listed with its rate
+(``readings_not_still``). The envelope is each load's change of tibial pose from the unloaded state before it;
+every bundle's length and force are kept over the whole test (its samples are the envelope of poses
+``kneesim ligaments from-envelope`` takes: ``envelope.csv``).
 
 Published intact-knee laxity the metrics set beside the model's (``PUBLISHED_LAXITY``; different loads and methods,
 so they bound the order of magnitude, not a target):
@@ -103,6 +109,32 @@ class LaxityReading:
     """Tibia origin displacement along the unloaded tibia's y (anterior) axis, mm."""
     lengths_mm: FloatArray
     forces_N: FloatArray
+    hold: Stillness
+    """How the loaded state was reached (hold length, creep rate when read)."""
+    settle: Stillness
+    """How the unloaded state before the test was reached."""
+
+
+@dataclass(frozen=True)
+class Stillness:
+    """A hold that lasts until the tibia is still: its length and the creep rate over its last window."""
+
+    seconds: float
+    rate_mm_per_s: float
+    rate_deg_per_s: float
+    still: bool
+
+    def doc(self) -> dict[str, Any]:
+        return {
+            "seconds": self.seconds,
+            "creep_rate_mm_per_s": self.rate_mm_per_s,
+            "creep_rate_deg_per_s": self.rate_deg_per_s,
+            "still": self.still,
+        }
+
+
+STILL_WINDOW_S = 0.2
+"""Window over which the creep rate is measured, s."""
 
 
 @dataclass
@@ -136,6 +168,8 @@ class LaxityVariant:
                     "loaded_kinematics": r.loaded,
                     "bundle_length_mm": dict(zip(self.ligament_names, r.lengths_mm.tolist(), strict=True)),
                     "bundle_force_N": dict(zip(self.ligament_names, r.forces_N.tolist(), strict=True)),
+                    "hold": r.hold.doc(),
+                    "settle_before": r.settle.doc(),
                 }
             )
         return {"tests": rows}
@@ -204,10 +238,21 @@ class LaxityResult:
                 "summary": summary,
                 "against_published": comparison,
                 "max_flexion_tracking_error_deg": v.max_tracking_error_deg,
+                "readings_not_still": _not_still(v.readings),
                 "solver": v.stats.as_dict(),
                 "notes": v.notes,
             }
         return out
+
+
+def _not_still(readings: list[LaxityReading]) -> list[dict[str, Any]]:
+    """The loaded or unloaded states read before the tibia was still (quasi-static in name only), with their creep."""
+    out = []
+    for r in readings:
+        for state, hold in (("loaded", r.hold), ("unloaded", r.settle)):
+            if not hold.still:
+                out.append({"test": r.test, "flexion_deg": r.flexion_deg, "state": state, **hold.doc()})
+    return out
 
 
 def run(
@@ -319,7 +364,8 @@ class _Tester:
                 mujoco.mj_fwdPosition(k.knee.model, d)  # poses at the state's own time (passive_flexion.py)
                 self.sampler.sample(data=d, extra={"ligament_length_m": d.ten_length[k.knee.ligament_tendons].copy()})
 
-        lo = self.span[0] + (self.span[1] - self.span[0]) * self.done / self.total
+        # holds that last until the tibia is still can outrun the planned total: the bar then waits at the end
+        lo = self.span[0] + (self.span[1] - self.span[0]) * min(1.0, self.done / self.total)
         hi = self.span[0] + (self.span[1] - self.span[0]) * min(1.0, (self.done + n) / self.total)
         run_steps(
             model=k.knee.model,
@@ -336,6 +382,35 @@ class _Tester:
         )
         self.done += n
         self.angle = a_to
+
+    def _tibia_pose(self) -> tuple[FloatArray, FloatArray]:
+        """Tibia origin (3,) m and rotation (3, 3) in the femur frame."""
+        k = self.s.knee.knee
+        d = self.s.data
+        r_f = d.xmat[k.femur_body].reshape(3, 3)
+        origin = r_f.T @ (d.xpos[k.tibia_body] - d.xpos[k.femur_body])
+        return origin, r_f.T @ d.xmat[k.tibia_body].reshape(3, 3)
+
+    def hold_until_still(self, *, min_s: float, test: str | None, load: float, stage: str) -> Stillness:
+        """Hold the flexion and the load of ``test`` (None: unloaded) for at least ``min_s``, then until the tibia
+        moves slower than the spec's still rates over :data:`STILL_WINDOW_S`, at most ``max_hold_time_s``."""
+        sc = self.sc
+        window = max(min(STILL_WINDOW_S, sc.max_hold_time_s), self.dt)
+        first = max(min_s - window, 0.0)
+        if first > 0:
+            self.step(seconds=first, test=test, load_from=load, load_to=load, stage=stage)
+        held = first
+        while True:
+            p0, r0 = self._tibia_pose()
+            self.step(seconds=window, test=test, load_from=load, load_to=load, stage=stage)
+            held += window
+            p1, r1 = self._tibia_pose()
+            cos = np.clip((np.trace(r0.T @ r1) - 1.0) / 2.0, -1.0, 1.0)
+            rate_mm = float(np.linalg.norm(p1 - p0)) / units.MM / window
+            rate_deg = float(np.degrees(np.arccos(cos))) / window
+            still = rate_mm <= sc.still_rate_mm_per_s and rate_deg <= sc.still_rate_deg_per_s
+            if still or held + window > sc.max_hold_time_s + 1e-9:
+                return Stillness(seconds=held, rate_mm_per_s=rate_mm, rate_deg_per_s=rate_deg, still=still)
 
     def state(self) -> tuple[dict[str, float], FloatArray, FloatArray, FloatArray]:
         """(kinematics row of the last sample, tibia origin m, tibia y axis, bundle lengths mm / forces N)."""
@@ -398,7 +473,9 @@ def _run_variant(
                     angle_to=angle,
                     stage=f"flexing to {angle:g}°",
                 )
-            tester.step(seconds=max(scenario.settle_time_s, dt), stage=f"settling at {angle:g}°")
+            settled = tester.hold_until_still(
+                min_s=scenario.settle_time_s, test=None, load=0.0, stage=f"settling at {angle:g}°"
+            )
             for test in scenario.tests:
                 unloaded, origin0, y0, _ = tester.state()
                 magnitude = (
@@ -410,12 +487,8 @@ def _run_variant(
                 )
                 load = SIGNS[test] * magnitude
                 tester.step(seconds=scenario.ramp_time_s, test=test, load_to=load, stage=f"{test} at {angle:g}°")
-                tester.step(
-                    seconds=max(scenario.hold_time_s, dt),
-                    test=test,
-                    load_from=load,
-                    load_to=load,
-                    stage=f"{test} hold at {angle:g}°",
+                held = tester.hold_until_still(
+                    min_s=scenario.hold_time_s, test=test, load=load, stage=f"{test} hold at {angle:g}°"
                 )
                 loaded, origin1, _, lf = tester.state()
                 readings.append(
@@ -428,6 +501,8 @@ def _run_variant(
                         ap_translation_mm=float((origin1 - origin0) @ y0 / units.MM),
                         lengths_mm=lf[0],
                         forces_N=lf[1],
+                        hold=held,
+                        settle=settled,
                     )
                 )
                 tester.step(
@@ -437,8 +512,18 @@ def _run_variant(
                     load_to=0.0,
                     stage=f"releasing {test} at {angle:g}°",
                 )
-                tester.step(seconds=max(scenario.settle_time_s, dt), stage=f"settling at {angle:g}°")
+                settled = tester.hold_until_still(
+                    min_s=scenario.settle_time_s, test=None, load=0.0, stage=f"settling at {angle:g}°"
+                )
         seated.drive.check(seated.data)
+    notes = []
+    creeping = _not_still(readings)
+    if creeping:
+        notes.append(
+            f"{len(creeping)} state(s) read while the tibia still moved faster than {scenario.still_rate_mm_per_s:g} "
+            f"mm/s or {scenario.still_rate_deg_per_s:g} deg/s after max_hold_time_s = {scenario.max_hold_time_s:g} s "
+            "(readings_not_still): those figures are not the quasi-static laxity"
+        )
     return LaxityVariant(
         menisci=knee.knee.menisci,
         samples=sampler,
@@ -447,6 +532,7 @@ def _run_variant(
         stats=stats,
         max_tracking_error_deg=seated.drive.max_tracking_error_deg,
         ligament_names=knee.knee.ligament_names,
+        notes=notes,
     )
 
 

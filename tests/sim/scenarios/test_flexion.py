@@ -172,6 +172,7 @@ def laxity() -> LaxityResult:
         ramp_time_s=0.15,
         hold_time_s=0.1,
         settle_time_s=0.1,
+        max_hold_time_s=0.3,  # directions only: the parametric knee keeps creeping (internal rotation drift)
         record_rate_hz=50,
         menisci="off",
     )
