@@ -78,6 +78,13 @@ PUBLISHED_LAXITY: list[dict[str, Any]] = [
         "source": "Komzák et al. 2013, The Knee 20:551-555 (intact cadaver knees, navigation)",
     },
     {
+        "quantity": "internal-external range",
+        "flexion_deg": 30.0,
+        "value": 22.2,
+        "unit": "deg",
+        "source": "Komzák et al. 2013, The Knee 20:551-555 (12.1 internal + 10.1 external; model: loaded to loaded)",
+    },
+    {
         "quantity": "varus rotation",
         "flexion_deg": 0.0,
         "value": 4.9,
@@ -90,6 +97,13 @@ PUBLISHED_LAXITY: list[dict[str, Any]] = [
         "value": 2.4,
         "unit": "deg",
         "source": "Okazaki et al. 2006, KSSTA, PMID 16721527 (normal knees, stress radiographs, extension)",
+    },
+    {
+        "quantity": "varus-valgus range",
+        "flexion_deg": 0.0,
+        "value": 7.3,
+        "unit": "deg",
+        "source": "Okazaki et al. 2006, KSSTA, PMID 16721527 (4.9 varus + 2.4 valgus; model: loaded to loaded)",
     },
 ]
 SIGNS = {"anterior": 1.0, "posterior": -1.0, "varus": 1.0, "valgus": -1.0, "internal": 1.0, "external": -1.0}
@@ -176,7 +190,8 @@ class LaxityVariant:
 
 
 def _summary(env: dict[str, Any]) -> dict[str, dict[str, float]]:
-    """Per angle: total AP (mm), varus, valgus, internal, external (deg, positive magnitudes)."""
+    """Per angle: total AP (mm), varus, valgus, internal, external (deg, positive magnitudes, each from the unloaded
+    state before its test), and the internal–external and varus–valgus ranges between the two loaded poses (deg)."""
     out: dict[str, dict[str, float]] = {}
     for r in env["tests"]:
         key = f"{r['flexion_deg']:g}"
@@ -188,9 +203,20 @@ def _summary(env: dict[str, Any]) -> dict[str, dict[str, float]]:
             row[f"{t}_rotation_deg"] = abs(r["varus_rotation_deg"])
         else:
             row[f"{t}_rotation_deg"] = abs(r["internal_rotation_deg"])
-    for row in out.values():
+    loaded: dict[tuple[str, str], dict[str, float]] = {}
+    for r in env["tests"]:
+        loaded[(f"{r['flexion_deg']:g}", r["test"])] = r["loaded_kinematics"]
+    for key, row in out.items():
         if "anterior_translation_mm" in row and "posterior_translation_mm" in row:
             row["total_ap_translation_mm"] = row["anterior_translation_mm"] + row["posterior_translation_mm"]
+        # Loaded to loaded: independent of where the unloaded knee rests in its neutral zone (with the menisci it
+        # comes to rest slowly and not always at the same pose: ARCHITECTURE "Slow creep").
+        for a, b, column, name in (
+            ("internal", "external", "tibia_rz_deg", "internal_external_range_deg"),
+            ("varus", "valgus", "tibia_ry_deg", "varus_valgus_range_deg"),
+        ):
+            if (key, a) in loaded and (key, b) in loaded:
+                row[name] = loaded[(key, a)][column] - loaded[(key, b)][column]
     return out
 
 
@@ -230,6 +256,8 @@ class LaxityResult:
                     "external rotation": "external_rotation_deg",
                     "varus rotation": "varus_rotation_deg",
                     "valgus rotation": "valgus_rotation_deg",
+                    "internal-external range": "internal_external_range_deg",
+                    "varus-valgus range": "varus_valgus_range_deg",
                 }[ref["quantity"]]
                 if name in row:
                     comparison.append({**ref, "model": row[name]})

@@ -68,3 +68,33 @@ def test_a_hold_that_never_gets_still_stops_at_the_maximum_and_says_so() -> None
 def test_max_hold_shorter_than_the_minimum_is_refused_naming_the_field() -> None:
     with pytest.raises(ValueError, match="max_hold_time_s"):
         LaxitySpec(hold_time_s=2.0, max_hold_time_s=1.0)
+
+
+def test_summary_ranges_are_loaded_to_loaded_and_ignore_the_neutral() -> None:
+    """Internal rotation read from a neutral that crept to 4° and external from one at 12°: the per-test figures
+    carry the neutral's drift, the loaded-to-loaded range does not."""
+    from sim.scenarios.laxity import _summary
+
+    def row(test: str, unloaded_rz: float, loaded_rz: float, loaded_ry: float = 0.0) -> dict[str, object]:
+        return {
+            "test": test,
+            "flexion_deg": 30.0,
+            "ap_translation_mm": 0.0,
+            "varus_rotation_deg": loaded_ry,
+            "internal_rotation_deg": loaded_rz - unloaded_rz,
+            "loaded_kinematics": {"tibia_rz_deg": loaded_rz, "tibia_ry_deg": loaded_ry},
+        }
+
+    env = {
+        "tests": [
+            row("internal", 4.0, 19.0),
+            row("external", 12.0, -16.0),
+            row("varus", 0.0, 0.0, 3.0),
+            row("valgus", 0.0, 0.0, -2.5),
+        ]
+    }
+    summary = _summary(env)["30"]
+    assert summary["internal_rotation_deg"] == pytest.approx(15.0)
+    assert summary["external_rotation_deg"] == pytest.approx(28.0)
+    assert summary["internal_external_range_deg"] == pytest.approx(35.0)
+    assert summary["varus_valgus_range_deg"] == pytest.approx(5.5)
