@@ -543,6 +543,17 @@ class Numerics(_Spec):
         "step (largest generalised-force component), N; above it the solver iterates. Share and TF forces change "
         "< 1 % for ÷5 (tests/sim/scenarios/test_meniscus_function.py); a tighter balance costs iterations.",
     )
+    meniscus_lm_damping_floor: FiniteFloat = Field(
+        default=0.03,
+        ge=1e-6,
+        le=1.0,
+        description="Numerical: the smallest Levenberg–Marquardt damping λ of the quasi-static menisci's solve (the "
+        "iteration matrix's diagonal × (1 + λ)), dimensionless. It sets the path to each step's equilibrium, not the "
+        "equilibrium: at 0.03 ~5 % of the steps of an 800 N compression start out of balance (58 % at the former "
+        "1e-6, which overshot in the chain's near-mechanism modes; 0.1 under-relaxes the tracking), and share, TF "
+        "forces and displacements stay within 0.5 % / 0.01 mm of a tightly balanced solve "
+        "(tests/sim/scenarios/test_meniscus_function.py).",
+    )
 
     @field_validator("meniscus_dynamics", mode="before")
     @classmethod

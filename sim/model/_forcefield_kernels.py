@@ -168,7 +168,7 @@ def menisci_forces(
     ) = qs  # fmt: skip
     # qs: (rest COMs (N, 3), femur and tibia sample tables, springs, link matrix (band + 1, 6N) and row-banded
     #      (6N, band + 1), band, LM damping λ
-    #      (1,), settings (7,) as levenberg_marquardt takes them, factor buffer, factor state (2,))
+    #      (1,), settings (8,) as levenberg_marquardt takes them, factor buffer, factor state (2,))
     limit = settings[0]
     rot, gen, blocks, r, step, points, normals, pose = scratch
     tib = bodies[0]

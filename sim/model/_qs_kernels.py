@@ -504,11 +504,12 @@ def levenberg_marquardt(
 ) -> tuple[int, int, float]:
     """The out-of-balance branch of ``QuasiStaticMenisci.solve`` (compiled, same rule): Levenberg–Marquardt steps
     from u, each kept only if it lowers the residual norm; λ (``lam`` (1,)) shrinks ×4 on success and grows ×8 on
-    failure; up to settings' max_iterations, extended one by one (up to max_iterations_hard) while out of balance.
+    failure, never below settings' λ floor; up to settings' max_iterations, extended one by one (up to
+    max_iterations_hard) while out of balance.
 
     ``current`` = (blocks, r, femur out, tibia out, spring out, femur wrench): the evaluation at u on entry, the
-    accepted one on return (the trial evaluations use buffers of their own). settings (7,) = [residual limit N,
-    max_iterations, max_iterations_hard, tolerance m, max step m, max step rad, refactor_every]. u (N, 6) is
+    accepted one on return (the trial evaluations use buffers of their own). settings (8,) = [residual limit N,
+    max_iterations, max_iterations_hard, tolerance m, max step m, max step rad, refactor_every, λ floor]. u (N, 6) is
     updated only on success.
 
     Returns:
@@ -571,7 +572,7 @@ def levenberg_marquardt(
             spring_out[2][:, :] = t_spring[2]
             spring_out[3][:] = t_spring[3]
             wrench[:] = t_wrench
-            lam[0] = max(lam[0] / 4.0, 1e-6)
+            lam[0] = max(lam[0] / 4.0, settings[7])
             if biggest < tolerance or residual <= 0.2 * residual_limit:
                 break
         else:

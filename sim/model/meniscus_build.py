@@ -426,6 +426,7 @@ def build_quasi_static_menisci(
         tether_Nm_per_rad=units.nmm_per_rad_to_nm_per_rad(spec.numerics.meniscus_tether_Nmm_per_rad),
         timestep_s=units.ms_to_s(spec.numerics.timestep_ms),
         residual_limit_N=spec.numerics.meniscus_balance_N,
+        min_damping=spec.numerics.meniscus_lm_damping_floor,
     )
     return BuiltMenisci(
         system=system,

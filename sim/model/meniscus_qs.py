@@ -236,6 +236,14 @@ class QuasiStaticMenisci:
     iterates (up to max_iterations, then up to max_iterations_hard while still out of balance)."""
     max_step_rad: float = 0.02
     max_step_m: float = 5e-4
+    min_damping: float = 0.03
+    """Floor of the Levenberg–Marquardt damping λ (the matrix's diagonal × (1 + λ)), in the iteration and in the
+    tracking step. *Measured* (parametric compression, with menisci, 800 N): with the former floor 1e-6 the tracking
+    steps overshot in the chain's near-mechanism modes and 58 % of the steps started out of balance (≥ 0.25 N, most
+    on a lateral element's moment: the lateral links' twist is 124 N·m/rad·10³), 2.5 evaluations per step; at 0.01 /
+    0.03 / 0.1, 7 / 5 / 91 % out of balance (1.16 / 1.11 / 2.0 evaluations): 0.1 under-relaxes the tracking (every
+    step lags by ~0.37 N). λ changes the path to an equilibrium, not the equilibrium: ARCHITECTURE §2.9 and
+    ``tests/sim/scenarios/test_meniscus_function.py`` give the figures against a tightly balanced reference."""
     refactor_every: int = 4
     """In balance, the tracking step reuses the last Cholesky factor this many times before refactoring (a chord
     step: the matrix changes little per time step; 0 = refactor every step). Out of balance it always refactors."""
@@ -250,6 +258,7 @@ class QuasiStaticMenisci:
     def __post_init__(self) -> None:
         n = len(self.com_m)
         self.u = np.zeros((n, 6))
+        self._lambda = max(self._lambda, self.min_damping)
         k = self.link_stiffness
         nz = np.nonzero(k)
         self._band = max(int(np.max(np.abs(nz[0] - nz[1]))) if len(nz[0]) else 0, 11)
@@ -329,7 +338,7 @@ class QuasiStaticMenisci:
         self._factor_buffer = np.zeros((2 * n, 6, 6))  # block Cholesky factor (_qs_kernels.block_factor)
         self._factor_state = np.zeros(2, dtype=np.int64)
         self._lambda_buffer = np.zeros(1)
-        self._settings_buffer = np.zeros(7)
+        self._settings_buffer = np.zeros(8)
 
     def _check_block_tridiagonal(self) -> None:
         """The compiled solver factors the system block-tridiagonally (6×6 blocks): links and two-element springs
@@ -612,7 +621,7 @@ class QuasiStaticMenisci:
                 if norm_t <= norm:
                     u, norm = trial, norm_t
                     r, blocks, k_s, tension, info, wrench, residual, lengths = trial_eval
-                    self._lambda = max(self._lambda / 4.0, 1e-6)
+                    self._lambda = max(self._lambda / 4.0, self.min_damping)
                     if biggest < self.tolerance_m or residual <= 0.2 * self.residual_limit_N:
                         break
                 else:
@@ -663,6 +672,7 @@ class QuasiStaticMenisci:
         settings[4] = self.max_step_m
         settings[5] = self.max_step_rad
         settings[6] = self.refactor_every
+        settings[7] = self.min_damping
         return (
             self.com_m,
             self._kernel_patches[0],

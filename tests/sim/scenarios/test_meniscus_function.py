@@ -87,3 +87,24 @@ def test_the_tether_does_not_set_the_answer(figures: dict[float, dict[str, Any]]
         # below what the model determines; 0.01 mm still catches a tether that moves it (×10 tether: 5 µm).
         floor = 0.01 if name.startswith("load_point") else 0.0
         assert abs(other[name][0] - ref) <= max(0.01 * abs(ref), floor), (name, scale, other[name][0], ref)
+
+
+def _with_numerics(**update: float) -> KneeModelSpec:
+    base = KneeModelSpec()
+    return base.model_copy(update={"numerics": base.numerics.model_copy(update=update)})
+
+
+def test_the_lm_damping_floor_does_not_set_the_answer(figures: dict[float, dict[str, Any]]) -> None:
+    """The Levenberg–Marquardt damping floor (``numerics.meniscus_lm_damping_floor``) only changes the path to each
+    step's equilibrium: the shipped 0.03 against a tightly balanced solve (0.05 N, ÷5) with the former floor 1e-6 —
+    share, TF forces and the medial / lateral shares within 0.5 %, z within 0.01 mm, AP within 0.05 mm (as above).
+    *Measured* on this shortened ramp: pushed to 0.3 the floor under-relaxes every tracking step (share +1.6 %, TF
+    medial −1.7 %) and this fails."""
+    tight = _with_numerics(meniscus_balance_N=0.05, meniscus_lm_damping_floor=1e-6)
+    reference = compression_figures(run(tight, SCENARIO))
+    shipped = figures[1.0]
+    for name in ("meniscus_share", "meniscus_share_medial", "meniscus_share_lateral", "tf_medial", "tf_lateral"):
+        assert shipped[name][0] == pytest.approx(reference[name][0], rel=0.005), (name, shipped[name], reference[name])
+    assert abs(shipped["load_point_z"][0] - reference["load_point_z"][0]) <= 0.01
+    ap = "load_point_y_anterior_posterior"
+    assert abs(shipped[ap][0] - reference[ap][0]) <= 0.05, (shipped[ap][0], reference[ap][0])
