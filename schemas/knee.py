@@ -549,10 +549,10 @@ class Numerics(_Spec):
         le=1.0,
         description="Numerical: the smallest Levenberg–Marquardt damping λ of the quasi-static menisci's solve (the "
         "iteration matrix's diagonal × (1 + λ)), dimensionless. It sets the path to each step's equilibrium, not the "
-        "equilibrium: at 0.03 ~5 % of the steps of an 800 N compression start out of balance (58 % at the former "
-        "1e-6, which overshot in the chain's near-mechanism modes; 0.1 under-relaxes the tracking), and share, TF "
-        "forces and displacements stay within 0.5 % / 0.01 mm of a tightly balanced solve "
-        "(tests/sim/scenarios/test_meniscus_function.py).",
+        "equilibrium: at 0.03 ~5 % of the steps of the parametric 800 N compression start out of balance (58 % at "
+        "the former 1e-6, which overshot in the chain's near-mechanism modes; 0.1 under-relaxes the tracking), and "
+        "share and TF forces stay within 0.5 %, z within 0.01 mm and AP within 0.05 mm of a tightly balanced solve "
+        "(ARCHITECTURE §2.9; tests/sim/scenarios/test_meniscus_function.py).",
     )
 
     @field_validator("meniscus_dynamics", mode="before")

@@ -225,8 +225,8 @@ class QuasiStaticMenisci:
     system); 0 = undamped (a static solve)."""
     tolerance_m: float = 1e-6
     """Out of balance, the iterations stop once a step moves no element by more than this (a stall: the lumped law's
-    deepest sample switching); m. Through the calibrated links' stiffness 1 µm is ~1 N: the default compression
-    stops up to 1.4 N out of balance at a few steps where the deepest sample switches (median 0.24 N). *Measured*:
+    deepest sample switching); m. Through the calibrated links' stiffness 1 µm is ~1 N: with the former λ floor 1e-6
+    the default compression stopped up to 1.3 N out of balance (0.24 N with ``min_damping`` 0.03). *Measured* then:
     1e-8 keeps every step within residual_limit_N (max 0.249 N; share 47.5 vs 48.1 %, TF < 0.1 %) but makes the
     Smith 2019 passive flexion with menisci 6.5× slower (1e-7: 3×), so the stall test stays at 1 µm."""
     max_iterations: int = 4
@@ -240,7 +240,7 @@ class QuasiStaticMenisci:
     """Floor of the Levenberg–Marquardt damping λ (the matrix's diagonal × (1 + λ)), in the iteration and in the
     tracking step. *Measured* (parametric compression, with menisci, 800 N): with the former floor 1e-6 the tracking
     steps overshot in the chain's near-mechanism modes and 58 % of the steps started out of balance (≥ 0.25 N, most
-    on a lateral element's moment: the lateral links' twist is 124 N·m/rad·10³), 2.5 evaluations per step; at 0.01 /
+    on a lateral element's moment: the lateral links' twist is 1.2 × 10⁵ N·m/rad), 2.5 evaluations per step; at 0.01 /
     0.03 / 0.1, 7 / 5 / 91 % out of balance (1.16 / 1.11 / 2.0 evaluations): 0.1 under-relaxes the tracking (every
     step lags by ~0.37 N). λ changes the path to an equilibrium, not the equilibrium: ARCHITECTURE §2.9 and
     ``tests/sim/scenarios/test_meniscus_function.py`` give the figures against a tightly balanced reference."""
