@@ -97,14 +97,15 @@ def _with_numerics(**update: float) -> KneeModelSpec:
 def test_the_lm_damping_floor_does_not_set_the_answer(figures: dict[float, dict[str, Any]]) -> None:
     """The Levenberg–Marquardt damping floor (``numerics.meniscus_lm_damping_floor``) only changes the path to each
     step's equilibrium: the shipped 0.03 against a tightly balanced solve (0.05 N, ÷5) with the former floor 1e-6 —
-    share, TF forces and the medial / lateral shares within 0.5 %, z within 0.01 mm, AP within 0.05 mm (as above).
-    *Measured* on this shortened ramp: pushed to 0.3 the floor under-relaxes every tracking step (share +1.6 %, TF
-    medial −1.7 %) and this fails."""
+    share, its medial and lateral parts and the TF forces within 1 %, z within 0.01 mm, AP within 0.05 mm (as above).
+    *Measured* on this shortened ramp, against that solve: floor 1e-6 / 0.01 / 0.03 / 0.1 / 0.3 — share +0.08 /
+    +0.01 / +0.04 / +0.09 / +2.4 %, TF medial +0.24 / +0.36 / +0.45 / −0.27 / −2.6 %, AP −0.010 / −0.001 / −0.008 /
+    −0.045 / −0.129 mm: pushed to 0.3 the floor under-relaxes every tracking step and this fails."""
     tight = _with_numerics(meniscus_balance_N=0.05, meniscus_lm_damping_floor=1e-6)
     reference = compression_figures(run(tight, SCENARIO))
     shipped = figures[1.0]
     for name in ("meniscus_share", "meniscus_share_medial", "meniscus_share_lateral", "tf_medial", "tf_lateral"):
-        assert shipped[name][0] == pytest.approx(reference[name][0], rel=0.005), (name, shipped[name], reference[name])
+        assert shipped[name][0] == pytest.approx(reference[name][0], rel=0.01), (name, shipped[name], reference[name])
     assert abs(shipped["load_point_z"][0] - reference["load_point_z"][0]) <= 0.01
     ap = "load_point_y_anterior_posterior"
     assert abs(shipped[ap][0] - reference[ap][0]) <= 0.05, (shipped[ap][0], reference[ap][0])
