@@ -208,9 +208,16 @@ class PassiveFlexionResult:
             if v.menisci and "_element_u" in s._data:
                 doc["meniscus_equilibrium_max_residual_N"] = float(s.array("meniscus_residual_N").max())
                 pos = s.array("element_pos")
-                doc["meniscus_element_excursion_max_mm"] = float(
+                # travel in the femur frame: mostly the tibia's own motion (~40 mm at 90° for elements ~25 mm from
+                # the flexion axis), not how far an element leaves its place on the tibia — that is the next figure
+                doc["meniscus_element_travel_in_femur_frame_max_mm"] = float(
                     np.max(np.linalg.norm(pos - pos[:1], axis=-1)) / units.MM
                 )
+                u = s.array("_element_u")[:, :, :3]  # element COM displacement from rest, tibia frame, m
+                on_tibia = np.linalg.norm(u, axis=-1)
+                worst = int(np.argmax(on_tibia.max(axis=0)))
+                doc["meniscus_element_displacement_on_tibia_max_mm"] = float(on_tibia.max() / units.MM)
+                doc["meniscus_element_displacement_on_tibia_worst_element"] = worst
             if self.measured is not None:
                 doc["measured_error"] = compare_kinematics(predicted=kin, measured=self.measured)
                 doc["measured_error_units"] = (

@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -162,6 +163,19 @@ def test_run_with_menisci_reports_element_positions() -> None:
     # Load-bearing menisci (10–40 N per element) lag their equilibrium while the knee flexes: measured 1.8 N at
     # 15°/s with the shipped laws (0.2–0.6 N in the compression); a known limit of the per-step solve.
     assert doc["meniscus_equilibrium_max_residual_N"] < 2.5
+    # How far an element leaves its rest place on the tibia, from the world positions and the tibia's pose (MuJoCo's
+    # quaternion → matrix), against the metric the scenario derives from the solver's own displacements.
+    pos = v.samples.array("element_pos")
+    tib = v.samples.knee.knee.tibia_body
+    xpos, xquat = v.samples.array("xpos")[:, tib - 1], v.samples.array("xquat")[:, tib - 1]
+    worst = 0.0
+    for t in range(len(pos)):
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, xquat[t])
+        local = (pos[t] - xpos[t]) @ rot.reshape(3, 3)
+        worst = max(worst, float(np.linalg.norm(local - v.samples.qs.com_m, axis=1).max()))
+    assert doc["meniscus_element_displacement_on_tibia_max_mm"] == pytest.approx(worst * 1e3, rel=1e-6, abs=1e-6)
+    assert doc["meniscus_element_travel_in_femur_frame_max_mm"] > doc["meniscus_element_displacement_on_tibia_max_mm"]
 
 
 @pytest.fixture(scope="module")
