@@ -261,6 +261,27 @@ def lumped_sums_culled(
     return looked_up
 
 
+@njit(cache=True, inline="always")
+def element_lever(
+    px: float, py: float, pz: float, cx: float, cy: float, cz: float, nx: float, ny: float, nz: float
+) -> tuple[float, float, float, float, float, float]:
+    """g = [n, (p − c) × n] of a contact force along n at point p on an element whose centre is c (6,)."""
+    ax = px - cx
+    ay = py - cy
+    az = pz - cz
+    return (nx, ny, nz, ay * nz - az * ny, az * nx - ax * nz, ax * ny - ay * nx)
+
+
+@njit(cache=True, inline="always")
+def add_element_block(
+    blocks: np.ndarray, el: int, k: float, g: tuple[float, float, float, float, float, float]
+) -> None:
+    """blocks[el] += k g gᵀ (the contact's rank-1 stiffness on its element, (6, 6))."""
+    for i in range(6):
+        for j in range(6):
+            blocks[el, i, j] += k * g[i] * g[j]
+
+
 @njit(cache=True)
 def element_contacts(
     u: np.ndarray,
@@ -445,16 +466,11 @@ def element_contacts(
                     f = 0.0
                     k = 0.0
                 k = max(k, 0.0)
-            ax = px - cx
-            ay = py - cy
-            az = pz - cz
-            g = (nx, ny, nz, ay * nz - az * ny, az * nx - ax * nz, ax * ny - ay * nx)
+            g = element_lever(px, py, pz, cx, cy, cz, nx, ny, nz)
             for i in range(6):
                 gen[el, i] += f * g[i]
             if with_blocks:
-                for i in range(6):
-                    for j in range(6):
-                        blocks[el, i, j] += k * g[i] * g[j]
+                add_element_block(blocks, el, k, g)
             force[el] = f
             slope[el] = k
             point[el, 0] = px

@@ -17,7 +17,7 @@ from numba import njit
 
 import sim.contact._kernels as _contact_kernels
 import sim.forces._link_kernels as _link_kernels
-from sim.contact._kernels import element_contacts
+from sim.contact._kernels import add_element_block, element_contacts, element_lever
 from sim.forces._link_kernels import field_link_wrenches
 from sim.kernel_cache import refresh_if_sources_changed
 
@@ -383,27 +383,22 @@ def contact_blocks(
 ) -> None:
     """The contact blocks (N, 6, 6) of an evaluation that left them out (``evaluate(..., with_blocks=False)``),
     from its per-element outputs (force, dF/dδ, point, normal, depth): Σ over the femur then the tibia contacts of
-    dF/dδ·g gᵀ with g = [n, (point − c) × n], c = com + t — the same operations in the same order as
-    :func:`sim.contact._kernels.element_contacts`, so the blocks are its own bit for bit, without looking a sample
-    up again (an in-balance step that turns out of balance needs them for its iteration)."""
+    dF/dδ·g gᵀ with g = [n, (point − c) × n], c = com + t — through the same two kernels as
+    :func:`sim.contact._kernels.element_contacts` (``element_lever``, ``add_element_block``), so the blocks are its
+    own bit for bit, without looking a sample up again (an in-balance step that turns out of balance needs them
+    for its iteration)."""
     blocks[:, :, :] = 0.0
     for out in (femur_out, tibia_out):
         slope, point, normal, depth = out[1], out[2], out[3], out[4]
         for el in range(u.shape[0]):
             if not depth[el] > 0.0:
                 continue
-            cx = com[el, 0] + u[el, 0]
-            cy = com[el, 1] + u[el, 1]
-            cz = com[el, 2] + u[el, 2]
-            nx, ny, nz = normal[el, 0], normal[el, 1], normal[el, 2]
-            ax = point[el, 0] - cx
-            ay = point[el, 1] - cy
-            az = point[el, 2] - cz
-            g = (nx, ny, nz, ay * nz - az * ny, az * nx - ax * nz, ax * ny - ay * nx)
-            k = slope[el]
-            for i in range(6):
-                for j in range(6):
-                    blocks[el, i, j] += k * g[i] * g[j]
+            g = element_lever(
+                point[el, 0], point[el, 1], point[el, 2],
+                com[el, 0] + u[el, 0], com[el, 1] + u[el, 1], com[el, 2] + u[el, 2],
+                normal[el, 0], normal[el, 1], normal[el, 2],
+            )  # fmt: skip
+            add_element_block(blocks, el, slope[el], g)
 
 
 @njit(cache=True)
