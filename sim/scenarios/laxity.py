@@ -37,7 +37,7 @@ from schemas import units
 from schemas.knee import KneeModelSpec
 from schemas.scenarios import LaxitySpec
 from sim.errors import KneeSimError
-from sim.kinematics import KinematicsTable
+from sim.kinematics import KinematicsTable, relative_pose
 from sim.model.assembly import AssembledKnee
 from sim.record import RecordingContent, write_recording
 from sim.scenarios.base import CancelledFn, ProgressFn, Scenario, never_cancelled, no_progress
@@ -415,9 +415,13 @@ class _Tester:
         """Tibia origin (3,) m and rotation (3, 3) in the femur frame."""
         k = self.s.knee.knee
         d = self.s.data
-        r_f = d.xmat[k.femur_body].reshape(3, 3)
-        origin = r_f.T @ (d.xpos[k.tibia_body] - d.xpos[k.femur_body])
-        return origin, r_f.T @ d.xmat[k.tibia_body].reshape(3, 3)
+        origin, rot = relative_pose(
+            femur_pos=d.xpos[k.femur_body][None],
+            femur_rot=d.xmat[k.femur_body].reshape(1, 3, 3),
+            body_pos=d.xpos[k.tibia_body][None],
+            body_rot=d.xmat[k.tibia_body].reshape(1, 3, 3),
+        )
+        return origin[0], rot[0]
 
     def hold_until_still(self, *, min_s: float, test: str | None, load: float, stage: str) -> Stillness:
         """Hold the flexion and the load of ``test`` (None: unloaded) for at least ``min_s``, then until the tibia
