@@ -515,6 +515,16 @@ class Numerics(_Spec):
         description="Hand MuJoCo the contact/ligament stiffness as an implicit term (exact explicit force, "
         "implicit stabilisation); without it light meniscus elements need dt ≲ 0.02 ms.",
     )
+    meniscus_stabiliser_fraction: FiniteFloat = Field(
+        default=0.0,
+        ge=0.0,
+        le=1.0,
+        description="Numerical: fraction of the menisci's femur-contact stiffness handed to the bones' implicit "
+        "stabiliser, dimensionless. 0 (default): none — as a term on the bones it treats every element as fixed on "
+        "the tibia, which the quasi-static elements are not, and its implicit damping h·K held the tibia back "
+        "(Smith 2019, 30°, 5 N·m internal rotation: 5.6° at the end of the 0.5 s ramp with 1, 15.4° with 0; the "
+        "held readings agree). 1: the former bound (a margin for long steps at high load).",
+    )
     meniscus_dynamics: Literal["quasi-static"] = Field(
         default="quasi-static",
         description="How the meniscus elements move: each step they take the static equilibrium of links, springs and "

@@ -153,7 +153,8 @@ def menisci_forces(
 
     Args:
         bodies: (2,) tibia and femur body ids. qs: ``QuasiStaticMenisci.tracking_tables()``; qs_terms: (joint ids,
-            signs, dofs, zero damping) of the femur contacts. scratch: (rot (N, 3, 3), gen (N, 6), blocks (N, 6, 6),
+            signs, dofs, zero damping, (1,) fraction of their stiffness) of the femur contacts' stabiliser terms.
+            scratch: (rot (N, 3, 3), gen (N, 6), blocks (N, 6, 6),
             r (6N,), step (N, 6), world points (N, 3), world normals (N, 3), pose (4, 4)).
 
     Returns:
@@ -233,15 +234,16 @@ def menisci_forces(
         xfrc[body, 3] += sign * (mo[0] + ay * f[2] - az * f[1])
         xfrc[body, 4] += sign * (mo[1] + az * f[0] - ax * f[2])
         xfrc[body, 5] += sign * (mo[2] + ax * f[1] - ay * f[0])
-    if enabled:
-        force, stiffness, point, normal = femur_out[0], femur_out[1], femur_out[2], femur_out[3]
+    joints, signs, dofs, zero, scale = qs_terms
+    if enabled and scale[0] > 0.0:
+        force, point, normal = femur_out[0], femur_out[2], femur_out[3]
+        stiffness = femur_out[1] * scale[0]
         for e in range(u.shape[0]):
             for i in range(3):
                 points[e, i] = (
                     rt[3 * i] * point[e, 0] + rt[3 * i + 1] * point[e, 1] + rt[3 * i + 2] * point[e, 2] + xpos[tib, i]
                 )
                 normals[e, i] = rt[3 * i] * normal[e, 0] + rt[3 * i + 1] * normal[e, 1] + rt[3 * i + 2] * normal[e, 2]
-        joints, signs, dofs, zero = qs_terms
         add_point_terms(
             xaxis, xanchor, is_hinge, joints, signs, dofs, points, normals, stiffness, zero, force > 0.0, weight,
             k_diag, c_diag,

@@ -171,6 +171,7 @@ class KneeForceField:
             self._qs_signs = np.tile(np.array(signs), (n, 1))
             self._qs_dofs = m.jnt_dofadr[self._qs_joints].astype(np.int64)
             self._qs_zero_damping = np.zeros(n)
+            self._qs_stabiliser_fraction = np.array([float(knee.spec.numerics.meniscus_stabiliser_fraction)])
         self._last = ForceSnapshot(ligament_tension_N=np.zeros(len(ids)), contact=None)
         self._pending: tuple[NDArray[np.float64], MeniscusState | None, bool] | None = None
         self.evaluations = 0
@@ -289,7 +290,13 @@ class KneeForceField:
             n = qs.n_elements
             ms = len(qs.springs.element)
             self._bodies = np.array([self.knee.tibia_body, self.knee.femur_body], dtype=np.int64)
-            self._qs_terms = (self._qs_joints, self._qs_signs, self._qs_dofs, self._qs_zero_damping)
+            self._qs_terms = (
+                self._qs_joints,
+                self._qs_signs,
+                self._qs_dofs,
+                self._qs_zero_damping,
+                self._qs_stabiliser_fraction,
+            )
             self._qs_u_reported = np.zeros((n, 6))
             # (force, dF/dδ, point, normal, depth) per element; (tension, gb, ga, length) per spring
             self._qs_femur_out = (np.zeros(n), np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n))
@@ -552,7 +559,11 @@ class KneeForceField:
         if fem > 0:
             d.xfrc_applied[fem, :3] -= force
             d.xfrc_applied[fem, 3:] -= moment_origin + cross(d.xpos[tib] - d.xipos[fem], force)
-        touching = state.femur_force_N > 0
+        # The femur contacts' stiffness in the bones' stabiliser only by numerics.meniscus_stabiliser_fraction (0):
+        # as a term on the bones it treats each element as fixed on the tibia, which the quasi-static elements are
+        # not (ARCHITECTURE §2.7).
+        fraction = float(self._qs_stabiliser_fraction[0])
+        touching = (state.femur_force_N > 0) & (fraction > 0)
         if self.compiled:
             self.stabilizer.add_point_terms(
                 data=d,
@@ -561,14 +572,13 @@ class KneeForceField:
                 dofs=self._qs_dofs,
                 points=state.femur_points_tibia_m @ R_t.T + d.xpos[tib],
                 directions=state.femur_normals_tibia @ R_t.T,
-                stiffness=state.femur_stiffness_N_per_m,
+                stiffness=state.femur_stiffness_N_per_m * fraction,
                 damping=self._qs_zero_damping,
                 mask=touching,
             )
         elif touching.any():
             pts = state.femur_points_tibia_m[touching] @ R_t.T + d.xpos[tib]
             nrm = state.femur_normals_tibia[touching] @ R_t.T
-            # Series element path femur → element → tibia is softer than the femur contact alone: an upper bound.
             g = point_jacobian_rows(
                 data=d,
                 model=m,
@@ -580,7 +590,7 @@ class KneeForceField:
             self.stabilizer.add_rank1(
                 dofs=self._qs_dofs[touching],
                 g=g,
-                stiffness=state.femur_stiffness_N_per_m[touching],
+                stiffness=state.femur_stiffness_N_per_m[touching] * fraction,
                 damping=np.zeros(int(touching.sum())),
             )
         return state

@@ -3,6 +3,7 @@ Cholesky of the meniscus system against a dense solve, and the numba cache guard
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +16,7 @@ from sim.geometry.parts import KneeGeometry
 from sim.kernel_cache import refresh_if_sources_changed
 from sim.model._qs_kernels import assemble_banded, block_factor, block_solve
 from sim.model.assembly import AssembledKnee
+from sim.model.stabilizer import ImplicitStabilizer, point_jacobian_rows
 from sim.scenarios.sampling import element_quaternions
 from tests.sim.model.knees import compression_knee, settled_under_load
 
@@ -286,3 +288,51 @@ def test_reference_force_field_refuses_the_fused_path(
     assert not knee.forces.fused
     with pytest.raises(ValueError, match="cannot run fused"):
         knee.forces.fused = True
+
+
+def test_meniscus_stabiliser_fraction_scales_the_menisci_terms(
+    default_spec: KneeModelSpec, parametric_geometry: KneeGeometry
+) -> None:
+    """numerics.meniscus_stabiliser_fraction: the femur contacts of the menisci enter the bones' stabiliser bound
+    × the fraction (0 by default: none). Same state, one evaluation at 0 and at 1: the difference of the diagonal
+    is the NumPy reference bound of that evaluation's femur contacts (as if fixed on the tibia), and it is not
+    small on the tibia's hinges (what held the tibia back in laxity and flexion)."""
+    knee = compression_knee(default_spec, parametric_geometry)
+    d = settled_under_load(knee, load_N=500.0, steps=200)
+    forces = knee.forces
+    m = knee.knee.model
+    forces.fused = False
+    start = copy.deepcopy(forces.menisci)
+    diagonal, states = {}, {}
+    for fraction in (0.0, 1.0):
+        forces.menisci = copy.deepcopy(start)
+        forces._qs_stabiliser_fraction[0] = fraction
+        d2 = copy.copy(d)
+        mujoco.mj_forward(m, d2)  # no callback installed: kinematics and Jacobians of this state
+        forces(m, d2)
+        diagonal[fraction] = forces.stabilizer._k_diag.copy()
+        states[fraction] = forces.last.menisci
+    state = states[1.0]
+    assert state is not None and states[0.0] is not None
+    np.testing.assert_array_equal(state.femur_force_N, states[0.0].femur_force_N)  # same evaluation
+    touch = state.femur_force_N > 0
+    assert touch.sum() > 20
+    tib = knee.knee.tibia_body
+    rot = d2.xmat[tib].reshape(3, 3)
+    reference = ImplicitStabilizer(model=m, joint_ids=forces.stabilizer.joint_ids)
+    reference._weight[:] = forces.stabilizer._weight
+    reference.begin()
+    g = point_jacobian_rows(
+        data=d2,
+        model=m,
+        joint_ids=forces._qs_joints[touch],
+        signs=forces._qs_signs[touch],
+        points=state.femur_points_tibia_m[touch] @ rot.T + d2.xpos[tib],
+        directions=state.femur_normals_tibia[touch] @ rot.T,
+    )
+    reference.add_rank1(
+        dofs=forces._qs_dofs[touch], g=g, stiffness=state.femur_stiffness_N_per_m[touch], damping=np.zeros(touch.sum())
+    )
+    np.testing.assert_allclose(diagonal[1.0] - diagonal[0.0], reference._k_diag, rtol=1e-8, atol=1e-6)
+    hinges = m.jnt_dofadr[[knee.knee.tibia_joints[j] for j in ("adduction", "rotation")]]
+    assert np.all(reference._k_diag[hinges] > diagonal[0.0][hinges])  # more than all the other terms together

@@ -16,7 +16,10 @@ from sim.geometry.smith2019 import convert
 from sim.scenarios.compression import run
 from sim.scenarios.step_refinement import compression_figures
 
-SCENARIO = CompressionSpec(menisci="on", ramp_time_s=0.5, settle_time_s=0.05, record_rate_hz=50.0)
+# Read after a 1 s hold at 800 N: without the menisci's terms in the bones' stabiliser (the default) the tibia's
+# near-neutral AP / mediolateral position is still moving at the end of the ramp, and the knobs below change that
+# path (at the ramp's end the tether × 0.1 moved the share 1.5 %, the LM floor 1.1 %); held 1 s they do not.
+SCENARIO = CompressionSpec(menisci="on", ramp_time_s=0.5, settle_time_s=0.05, record_rate_hz=50.0, hold_time_s=1.0)
 
 
 def _with_tether(scale: float) -> KneeModelSpec:
@@ -98,9 +101,10 @@ def test_the_lm_damping_floor_does_not_set_the_answer(figures: dict[float, dict[
     """The Levenberg–Marquardt damping floor (``numerics.meniscus_lm_damping_floor``) only changes the path to each
     step's equilibrium: the shipped 0.03 against a tightly balanced solve (0.05 N, ÷5) with the former floor 1e-6 —
     share, its medial and lateral parts and the TF forces within 1 %, z within 0.01 mm, AP within 0.05 mm (as above).
-    *Measured* on this shortened ramp, against that solve: floor 1e-6 / 0.01 / 0.03 / 0.1 / 0.3 — share +0.08 /
-    +0.01 / +0.04 / +0.09 / +2.4 %, TF medial +0.24 / +0.36 / +0.45 / −0.27 / −2.6 %, AP −0.010 / −0.001 / −0.008 /
-    −0.045 / −0.129 mm: pushed to 0.3 the floor under-relaxes every tracking step and this fails."""
+    *Measured* after the 1 s hold, shipped against that solve: share +0.20 %, TF medial −0.02 %, lateral −0.67 %,
+    z −0.007 mm, AP −0.039 mm. (Earlier, at the end of the ramp and with the menisci's terms in the stabiliser:
+    floor 1e-6 / 0.01 / 0.03 / 0.1 / 0.3 — share +0.08 / +0.01 / +0.04 / +0.09 / +2.4 %: pushed to 0.3 the floor
+    under-relaxes every tracking step and this failed.)"""
     tight = _with_numerics(meniscus_balance_N=0.05, meniscus_lm_damping_floor=1e-6)
     reference = compression_figures(run(tight, SCENARIO))
     shipped = figures[1.0]
