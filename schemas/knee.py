@@ -465,7 +465,12 @@ class Contact(_Spec):
         "max-penetration error against a condyle of radius ≥ 20 mm is s²/8R ≈ 0.02 mm).",
     )
     element_samples: StrictInt = Field(
-        default=16, ge=4, le=2000, description="Surface samples per meniscus element face."
+        default=36,
+        ge=4,
+        le=2000,
+        description="Surface samples per meniscus element face, evenly spread, plus the face's outline at their "
+        "spacing (sim/model/meniscus_build.py). 36: the 800 N compression's meniscus share and TF forces within "
+        "0.5 % of 256 samples on the parametric and the Smith 2019 knee (16: 0.5 % / 1.5 %).",
     )
 
     @field_validator("law")

@@ -7,6 +7,7 @@ cartilage.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -26,6 +27,63 @@ from sim.model.knee import MeniscusElementInfo, Side
 from sim.model.meniscus_qs import ElementPatches, QuasiStaticMenisci, SpringSet
 
 FloatArray = NDArray[np.float64]
+
+
+def _face_samples(
+    mesh: trimesh.Trimesh, *, count: int, keep: Callable[[FloatArray], NDArray[np.bool_]], seed: int
+) -> FloatArray:
+    """An element face's contact samples (n, 3) m: ``count`` evenly spread over the faces whose normals pass
+    ``keep``, plus the face's outline at their spacing √(area / count).
+
+    Why the outline: the lumped law's δ is the deepest penetration over the face, and on a face tilted against
+    the surface (an element strip under the side of a condyle) the deepest point lies on the face's edge, which
+    even samples miss by up to a spacing — an error of order spacing × tilt that shrinks only as 1/√count
+    (*measured*, issue 10: 16 → 256 even samples alone raised the menisci's share of an 800 N compression of the
+    default knee from 48.1 to 49.5 %, and the outline another 0.5 %). With the outline sampled, the rest is the
+    interior error ~s²/8R (s the spacing, R the relative radius): 8 → 256 samples change the share by < 0.5 %.
+    """
+    pts, area = _surface_samples(mesh, count=count, keep=keep, seed=seed)
+    if len(pts) == 0:
+        return pts
+    faces = np.flatnonzero(keep(np.asarray(mesh.face_normals)))
+    sub = mesh.submesh([faces], append=True)
+    assert isinstance(sub, trimesh.Trimesh)
+    spacing = float(np.sqrt(area / count))
+    edges = sub.edges_sorted
+    boundary = edges[trimesh.grouping.group_rows(edges, require_count=1)]
+    ring = []
+    for chain in _edge_chains(boundary):
+        loop = np.asarray(sub.vertices)[chain]
+        arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))]
+        closed = chain[0] == chain[-1]
+        m = max(int(np.ceil(arc[-1] / spacing)), 1)
+        at = np.arange(m) * arc[-1] / m if closed else np.linspace(0.0, arc[-1], m + 1)
+        ring.append(np.stack([np.interp(at, arc, loop[:, i]) for i in range(3)], axis=1))
+    return np.vstack([pts, *ring]) if ring else pts
+
+
+def _edge_chains(edges: NDArray[np.int64]) -> list[list[int]]:
+    """Vertex chains (closed loops repeat their first vertex) of a set of boundary edges (E, 2)."""
+    adjacency: dict[int, list[int]] = {}
+    for a, b in edges.tolist():
+        adjacency.setdefault(a, []).append(b)
+        adjacency.setdefault(b, []).append(a)
+    unused = {tuple(sorted(e)) for e in edges.tolist()}
+    chains = []
+    ends = [v for v, nb in adjacency.items() if len(nb) == 1]  # open chains start at an end
+    for start in [*ends, *adjacency]:
+        while any(tuple(sorted((start, nb))) in unused for nb in adjacency[start]):
+            chain = [start]
+            current = start
+            while True:
+                step = next((nb for nb in adjacency[current] if tuple(sorted((current, nb))) in unused), None)
+                if step is None:
+                    break
+                unused.discard(tuple(sorted((current, step))))
+                chain.append(step)
+                current = step
+            chains.append(chain)
+    return chains
 
 
 def _lift_rest_overlaps(
@@ -374,7 +432,7 @@ def build_quasi_static_menisci(
         local_pts: list[np.ndarray] = []
         for side in ("medial", "lateral"):
             for info, mesh in zip(elements[side], meshes[side], strict=True):  # type: ignore[index]
-                pts, _ = _surface_samples(
+                pts = _face_samples(
                     mesh,
                     count=spec.contact.element_samples,
                     keep=keep,
