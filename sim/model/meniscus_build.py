@@ -7,6 +7,7 @@ cartilage.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -53,12 +54,29 @@ def _face_samples(
     boundary = edges[trimesh.grouping.group_rows(edges, require_count=1)]
     ring = []
     for chain in _edge_chains(boundary):
-        loop = np.asarray(sub.vertices)[chain]
-        arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(loop, axis=0), axis=1))]
+        line = np.asarray(sub.vertices)[chain]
+        # corners (the outline turns by > 30°: where the strip's radial cuts meet its rims) are samples, the
+        # stretches between them are resampled at the spacing (a corner is the deepest point under a condyle
+        # beyond it)
         closed = chain[0] == chain[-1]
-        m = max(int(np.ceil(arc[-1] / spacing)), 1)
-        at = np.arange(m) * arc[-1] / m if closed else np.linspace(0.0, arc[-1], m + 1)
-        ring.append(np.stack([np.interp(at, arc, loop[:, i]) for i in range(3)], axis=1))
+        ahead = np.diff(line, axis=0)
+        ahead /= np.maximum(np.linalg.norm(ahead, axis=1), 1e-15)[:, None]
+        turn = np.einsum("ij,ij->i", ahead[:-1], ahead[1:]) < np.cos(np.radians(30.0))
+        cuts = [0, *(np.flatnonzero(turn) + 1).tolist(), len(line) - 1]
+        if closed and turn.any():  # start the loop at a corner: its seam is then one too
+            first = cuts[1]
+            chain = [*chain[first:-1], *chain[:first], chain[first]]
+            line = np.asarray(sub.vertices)[chain]
+            cuts = [0, *[c - first for c in cuts[2:-1]], *[c + len(line) - 1 - first for c in cuts[:1]]]
+            cuts = sorted({0, *cuts, len(line) - 1})
+        for a, b in itertools.pairwise(cuts):
+            piece = line[a : b + 1]
+            arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(piece, axis=0), axis=1))]
+            m = max(int(np.ceil(arc[-1] / spacing)), 1)
+            at = np.arange(m) * arc[-1] / m  # the far end is the next piece's start (or, if open, added below)
+            ring.append(np.stack([np.interp(at, arc, piece[:, i]) for i in range(3)], axis=1))
+        if not closed:
+            ring.append(line[-1:])
     return np.vstack([pts, *ring]) if ring else pts
 
 
