@@ -413,8 +413,11 @@ Erkman 1975; Shrive et al. 1978; Seedhom & Hargreaves 1979; Ahmed & Burke 1983: 
 extension, the lateral meniscus carrying at least as much as the medial) and the thesis's z reduction (Table 3.2
 RMS/NRMS: ≈ 0.33 mm). 'calibrated-load-share-smith2019' is the same scan on the Smith 2019 knee (the converter
 ``sim.geometry.smith2019`` selects it; ``benchmarks/meniscus_contact_scan.py --spec KNEE --k 100 200 300 500``,
-menisci seated with ``seating_fill_max_mm`` = 4): share 35.5 / 43.6 / 49.5 / 55.4 %, lateral > medial throughout,
-z change −0.37 / −0.42 / −0.45 / −0.49 mm; 200 N/mm^e is in the band and nearest the thesis's z."""
+menisci seated with ``seating_fill_max_mm`` = 4): share 38.4 / 47.5 / 53.1 / 59.6 %, lateral > medial throughout,
+z change −0.38 / −0.43 / −0.46 / −0.50 mm; 200 N/mm^e is in the band and nearest the thesis's z. Scans at the
+default ``element_samples`` (24 + the faces' outlines; the parametric knee: 19@3.37 / 100 / 327 / 1000 → 11.3 /
+50.3 / 70.5 / 83.7 %, z −0.18 / −0.37 / −0.50 / −0.61 mm); at the former 16 even samples both presets read their
+share 3–7 % lower (48.1 %, 43.6 %), which the sampling, not the law, decided."""
 
 
 class Contact(_Spec):
@@ -437,10 +440,10 @@ class Contact(_Spec):
     meniscus_preset: Literal["calibrated-load-share", "thesis-table-3.2", "calibrated-load-share-smith2019"] = Field(
         default="calibrated-load-share",
         description="Where the meniscus law comes from when `meniscus` is not given: 'calibrated-load-share' "
-        "(100 N/mm^e, 2.07, 0.1 N·s/mm: the menisci carry 48 % of an 800 N compression of the default knee, "
-        "lateral ≥ medial, and cut the load-point z by 0.36 mm — published intact shares ~50 %, thesis ≈ 0.33 mm; "
+        "(100 N/mm^e, 2.07, 0.1 N·s/mm: the menisci carry 50 % of an 800 N compression of the default knee, "
+        "lateral ≥ medial, and cut the load-point z by 0.37 mm — published intact shares ~50 %, thesis ≈ 0.33 mm; "
         "benchmarks/meniscus_contact_scan.py), 'thesis-table-3.2' (19 N/mm^e, 3.37, 0.1 N·s/mm: 11 % of the load) or "
-        "'calibrated-load-share-smith2019' (200 N/mm^e, 2.07, 0.1 N·s/mm: the same scan on the Smith 2019 knee, 44 % "
+        "'calibrated-load-share-smith2019' (200 N/mm^e, 2.07, 0.1 N·s/mm: the same scan on the Smith 2019 knee, 47 % "
         "of the load; the Smith 2019 converter selects it).",
     )
     meniscus: ContactLaw = Field(
@@ -465,12 +468,12 @@ class Contact(_Spec):
         "max-penetration error against a condyle of radius ≥ 20 mm is s²/8R ≈ 0.02 mm).",
     )
     element_samples: StrictInt = Field(
-        default=36,
+        default=24,
         ge=4,
         le=2000,
-        description="Surface samples per meniscus element face, evenly spread, plus the face's outline at their "
-        "spacing (sim/model/meniscus_build.py). 36: the 800 N compression's meniscus share and TF forces within "
-        "0.5 % of 256 samples on the parametric and the Smith 2019 knee (16: 0.5 % / 1.5 %).",
+        description="Surface samples per meniscus element face, evenly spread, plus the face's outline (corners "
+        "included) at their spacing (sim/model/meniscus_build.py). 24: the 800 N compression's meniscus share and TF "
+        "forces within 0.7 % of 256 samples on the parametric and the Smith 2019 knee (16: 1.0 %).",
     )
 
     @field_validator("law")

@@ -40,8 +40,10 @@ def _face_samples(
     the surface (an element strip under the side of a condyle) the deepest point lies on the face's edge, which
     even samples miss by up to a spacing — an error of order spacing × tilt that shrinks only as 1/√count
     (*measured*, issue 10: 16 → 256 even samples alone raised the menisci's share of an 800 N compression of the
-    default knee from 48.1 to 49.5 %, and the outline another 0.5 %). With the outline sampled, the rest is the
-    interior error ~s²/8R (s the spacing, R the relative radius): 8 → 256 samples change the share by < 0.5 %.
+    default knee from 48.1 to 49.5 %, and the outline another 1 %). With the outline and its corners sampled, the
+    rest is the interior error ~s²/8R (s the spacing, R the relative radius): 16 or 24 → 256 samples change the
+    share and the TF forces by ≤ 1 % on the parametric and the Smith 2019 knee (docs/ARCHITECTURE.md §2, "Meniscus
+    samples per element face").
     """
     pts, area = _surface_samples(mesh, count=count, keep=keep, seed=seed)
     if len(pts) == 0:

@@ -2,7 +2,8 @@
 compression, the lateral at least as much as the medial (published for intact knees: Walker & Erkman 1975; Shrive et
 al. 1978; Seedhom & Hargreaves 1979; Ahmed & Burke 1983), and cut the load point's z displacement (the thesis's
 FE: ≈ 0.33 mm); and no numerical knob decides it — the quasi-static tether scaled ×0.1 and ×10 moves the share and the
-anterior–posterior displacement by < 1 %."""
+anterior–posterior displacement by < 1 %, and neither do the solver's tolerance, its damping floor or the contact
+samples per element face."""
 
 from __future__ import annotations
 
@@ -48,6 +49,22 @@ def test_the_solver_tolerance_does_not_set_the_answer(figures: dict[float, dict[
     assert abs(other[ap][0] - ref[ap][0]) <= 0.05, (other[ap][0], ref[ap][0])
 
 
+def test_the_element_samples_do_not_set_the_answer(figures: dict[float, dict[str, Any]]) -> None:
+    """``contact.element_samples`` (even samples per element face, plus the face's outline) at the default against
+    256: the share, its medial and lateral parts and the TF forces within 1 %. The lumped law takes the deepest
+    sample, so a sparse sampling reads the force low; with the outline sampled (where a face tilted against the
+    condyle has its deepest point) the rest converges as the spacing squared. *Measured* on this shortened ramp,
+    24 against 256: share −0.56 % (medial −0.54, lateral −0.58 %), TF medial −0.62 %, lateral −0.23 %; the former
+    layout (16 even samples, no outline) against its 256: share −2.46 % (medial −3.68 %), TF medial +2.99 %,
+    lateral +2.46 % — and fails."""
+    base = KneeModelSpec()
+    dense = base.model_copy(update={"contact": base.contact.model_copy(update={"element_samples": 256})})
+    reference = compression_figures(run(dense, SCENARIO))
+    shipped = figures[1.0]
+    for name in ("meniscus_share", "meniscus_share_medial", "meniscus_share_lateral", "tf_medial", "tf_lateral"):
+        assert shipped[name][0] == pytest.approx(reference[name][0], rel=0.01), (name, shipped[name], reference[name])
+
+
 def _share_and_effect(spec: KneeModelSpec) -> tuple[dict[str, float], float]:
     metrics = run(spec, CompressionSpec(menisci="both")).metrics()
     share = metrics["variants"]["with_menisci"]["meniscus_axial_load_share_at_peak_pct"]
@@ -65,7 +82,7 @@ def test_the_smith2019_menisci_carry_half_the_load(smith2019: Path) -> None:
     """The MRI knee as converted (menisci seated with gaps ≤ 4 mm filled, its calibrated meniscus law): 40–70 %,
     lateral ≥ medial, z cut of the thesis's order; and the menisci take over part of the anterior restraint the ACL
     gives alone without them (the plateau's slope turns the compression into anterior tibial shear). Measured:
-    43.6 % (16.6 / 27.0), −0.42 mm; ACL 42 N with, 106 N without menisci."""
+    47.5 % (18.9 / 28.6), −0.43 mm; ACL 39 N with, 106 N without menisci."""
     metrics = run(convert(folder=smith2019), CompressionSpec(menisci="both")).metrics()
     with_, without = metrics["variants"]["with_menisci"], metrics["variants"]["without_menisci"]
     share = with_["meniscus_axial_load_share_at_peak_pct"]
