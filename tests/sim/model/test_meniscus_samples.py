@@ -39,9 +39,9 @@ def _force_error(points: np.ndarray) -> float:
 
 
 def test_the_default_samples_find_the_deepest_point_of_an_element_face() -> None:
-    """Σ force within 1 % of the closed form at the default count. *Measured*: −0.6 % (36 samples + the outline;
-    16 + outline −1.5 %); the even samples alone (the former layout) −10.9 % at 16, −4.5 % at 36 and still −1.0 % at
-    256 (their error at the edges falls as the spacing, ~1/√count)."""
+    """Σ force within 1 % of the closed form at the default count. *Measured*: −0.65 % (24 samples + the outline;
+    16 + outline −1.5 %, 36 −0.6 %); the even samples alone (the former layout) −10.9 % at 16, −5.8 % at 24 and
+    still −1.0 % at 256 (their error at the edges falls as the spacing, ~1/√count) — they fail."""
     count = KneeModelSpec().contact.element_samples
     points = _face_samples(_element(), count=count, keep=lambda n: n[:, 2] > 0.3, seed=0)
     assert np.allclose(points[:, 2], TOP)
