@@ -122,9 +122,9 @@ def test_the_lm_damping_floor_does_not_set_the_answer(figures: dict[float, dict[
     share +0.20 %, TF medial −0.02 %, lateral −0.67 %, z −0.007 mm, AP −0.039 mm; with 24 + the faces' outlines
     (the default since b4ea260) share +0.33 %, TF medial −0.04 %, lateral −1.03 %, z −0.005 mm, AP −0.005 mm — the
     balance ÷ 5 alone moves TF lateral 0.01 %, so with the 1 µm stall test the floor, not the balance limit, sets
-    TF lateral by ~1 % (a defect, issue 10 item 3). (Earlier, at the end of the ramp and with the menisci's terms in the stabiliser:
-    floor 1e-6 / 0.01 / 0.03 / 0.1 / 0.3 — share +0.08 / +0.01 / +0.04 / +0.09 / +2.4 %: pushed to 0.3 the floor
-    under-relaxes every tracking step and this failed.)"""
+    TF lateral by ~1 % (a defect, issue 10 item 3). (Earlier, at the end of the ramp and with the menisci's terms
+    in the stabiliser: floor 1e-6 / 0.01 / 0.03 / 0.1 / 0.3 — share +0.08 / +0.01 / +0.04 / +0.09 / +2.4 %: pushed
+    to 0.3 the floor under-relaxes every tracking step and this failed.)"""
     tight = _with_numerics(meniscus_balance_N=0.05, meniscus_lm_damping_floor=1e-6)
     reference = compression_figures(run(tight, SCENARIO))
     shipped = figures[1.0]
