@@ -563,7 +563,9 @@ class KneeForceField:
         # as a term on the bones it treats each element as fixed on the tibia, which the quasi-static elements are
         # not (ARCHITECTURE §2.7).
         fraction = float(self._qs_stabiliser_fraction[0])
-        touching = (state.femur_force_N > 0) & (fraction > 0)
+        if fraction == 0.0:  # the default: no terms, and none of their point transforms
+            return state
+        touching = state.femur_force_N > 0
         if self.compiled:
             self.stabilizer.add_point_terms(
                 data=d,
