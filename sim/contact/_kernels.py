@@ -123,16 +123,27 @@ def _patch_sums(
     cell_upper: np.ndarray,
     candidate: np.ndarray,
     only_candidates: bool,
+    gradient_nodes: np.ndarray,
+    node_base: np.ndarray,
+    grid_shape: np.ndarray,
+    node_strides: np.ndarray,
     sums: np.ndarray,
     delta: np.ndarray,
 ) -> int:
-    """Σw, Σw·u and max w of patch p over its samples (only the flagged ones if ``only_candidates``), written to
-    ``sums[:, p]`` and ``delta[p]``; returns the number of samples looked up."""
+    """Σw, Σw·u, the deepest sample's u, Σw·n̂ (n̂ the unit grid gradient at the sample) and max w of patch p over
+    its samples (only the flagged ones if ``only_candidates``), written to ``sums[:, p]`` (rows 0, 1–3, 4–6, 7–9)
+    and ``delta[p]``; returns the number of samples looked up."""
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
     s3 = 0.0
     deepest = 0.0
+    d0 = 0.0
+    d1 = 0.0
+    d2 = 0.0
+    n0 = 0.0
+    n1 = 0.0
+    n2 = 0.0
     looked_up = 0
     for s in range(patch_start[p], patch_start[p + 1]):
         if only_candidates and not candidate[s]:
@@ -145,12 +156,28 @@ def _patch_sums(
             s1 += w * u0
             s2 += w * u1
             s3 += w * u2
+            g0, g1, g2 = _gradient(
+                gradient_nodes, node_base[p], grid_shape[p], node_strides[p], u0 - 1.0, u1 - 1.0, u2 - 1.0, False
+            )
+            scale = w / max(math.sqrt(g0 * g0 + g1 * g1 + g2 * g2), 1e-300)
+            n0 += scale * g0
+            n1 += scale * g1
+            n2 += scale * g2
             if w > deepest:
                 deepest = w
+                d0 = u0
+                d1 = u1
+                d2 = u2
     sums[0, p] = s0
     sums[1, p] = s1
     sums[2, p] = s2
     sums[3, p] = s3
+    sums[4, p] = d0
+    sums[5, p] = d1
+    sums[6, p] = d2
+    sums[7, p] = n0
+    sums[8, p] = n1
+    sums[9, p] = n2
     delta[p] = deepest
     return looked_up
 
@@ -164,10 +191,15 @@ def lumped_sums(
     cell_base: np.ndarray,
     cell_strides: np.ndarray,
     cell_upper: np.ndarray,
+    gradient_nodes: np.ndarray,
+    node_base: np.ndarray,
+    grid_shape: np.ndarray,
+    node_strides: np.ndarray,
     sums: np.ndarray,
     delta: np.ndarray,
 ) -> None:
-    """Per patch p: Σw, Σw·u (u the shifted index) into ``sums`` (4, P) and δ = max w into ``delta`` (P,).
+    """Per patch p: Σw, Σw·u (u the shifted index), the deepest sample's u and Σw·n̂ (unit grid gradients at the
+    samples) into ``sums`` (10, P) and δ = max w into ``delta`` (P,).
 
     Args:
         affine: (P, 3, 4) body-A point (m) → shifted grid index of the patch's grid, per patch.
@@ -175,12 +207,15 @@ def lumped_sums(
         patch_start: (P + 1,) first sample of each patch, and S.
         cells: (rows, 8) combined cell-coefficient table of all grids.
         cell_base: (P,) first row of each patch's grid; cell_strides (P, 3); cell_upper (P, 3) = grid shape.
+        gradient_nodes: (nodes, 3) node-major gradients of all grids; node_base (P,), grid_shape (P, 3),
+            node_strides (P, 3): each patch's grid in it.
     """
     no_flags = np.zeros(0, dtype=np.bool_)
     for p in range(affine.shape[0]):
         _patch_sums(
-            p, affine[p], points, patch_start, cells, cell_base, cell_strides, cell_upper, no_flags, False, sums, delta
-        )
+            p, affine[p], points, patch_start, cells, cell_base, cell_strides, cell_upper, no_flags, False,
+            gradient_nodes, node_base, grid_shape, node_strides, sums, delta,
+        )  # fmt: skip
 
 
 @njit(cache=True)
@@ -201,6 +236,8 @@ def lumped_sums_culled(
     near_cells: np.ndarray,
     far_penetration: np.ndarray,
     candidate: np.ndarray,
+    gradient_nodes: np.ndarray,
+    grid_shape: np.ndarray,
     sums: np.ndarray,
     delta: np.ndarray,
 ) -> int:
@@ -218,7 +255,8 @@ def lumped_sums_culled(
     Args beyond :func:`lumped_sums`: reference (P, 3, 4) the affine maps of the last full lookups (updated);
     radius (P,) the largest sample distance from body A's origin, m; move_limit (P,) cells; clearance (nodes,)
         cells; node_base (P,), node_strides (P, 3) of each patch's grid; near_cells (P,); far_penetration (P,) m
-        (−inf: no distance test); candidate (S,) flags (updated).
+        (−inf: no distance test); candidate (S,) flags (updated); gradient_nodes, grid_shape as
+        :func:`lumped_sums`.
 
     Returns:
         the number of samples looked up.
@@ -256,8 +294,9 @@ def lumped_sums_culled(
                     near = w >= far_penetration[p]
                 candidate[s] = near
         looked_up += _patch_sums(
-            p, a, points, patch_start, cells, cell_base, cell_strides, cell_upper, candidate, not refresh, sums, delta
-        )
+            p, a, points, patch_start, cells, cell_base, cell_strides, cell_upper, candidate, not refresh,
+            gradient_nodes, node_base, grid_shape, node_strides, sums, delta,
+        )  # fmt: skip
     return looked_up
 
 
@@ -515,12 +554,16 @@ def lumped_forces(
 ) -> None:
     """The lumped contact of every patch from its reductions (``ContactModel._lumped`` after the lookup).
 
-    Per internal patch p (results at caller position ``caller[p]``): centroid index = Σw·u / Σw − 1, normal = the
-    grid gradient there (body B frame, normalised), both to world; δ̇ = −n·(v_A − v_B)(point) from ``cvel``
-    (rotation, translation about the root's subtree COM); eq 2-2/2-3 with law[p] = (k N/m^e, e, B N·s/m, d_max m).
+    Per internal patch p (results at caller position ``caller[p]``): centroid index = Σw·u / Σw − 1 and normal = the
+    penetration-weighted mean of the samples' unit gradients (body B frame, normalised), both to world: the force's
+    point and direction. δ̇ is the rate of
+    δ (the deepest sample's depth): −n_d·(v_A − v_B)(p_d) at the deepest sample p_d with the gradient n_d there, from
+    ``cvel`` (rotation, translation about the root's subtree COM) — not the centroid's normal velocity, which reads
+    tangential sliding over a curved patch as δ̇ (measured: −28 mm/s while δ grew at +12 mm/s, the eq 2-2 damper then
+    cancelling the elastic force); eq 2-2/2-3 with law[p] = (k N/m^e, e, B N·s/m, d_max m).
 
     Args:
-        sums: (4, P) Σw, Σw·u from :func:`lumped_sums`; delta (P,) m.
+        sums: (10, P) Σw, Σw·u, the deepest sample's u and Σw·n̂ from :func:`lumped_sums`; delta (P,) m.
         origin (P, 3) m, spacing (P,) m, grid_shape (P, 3), node_strides (P, 3), node_base (P,): the patch's grid;
             gradient_nodes (nodes, 3) node-major gradients of all grids.
         xpos, xmat (nbody, 9), xipos, cvel (nbody, 6), subtree_com: MuJoCo data arrays.
@@ -541,7 +584,9 @@ def lumped_forces(
         g0 = sums[1, p] * inv - 1.0
         g1 = sums[2, p] * inv - 1.0
         g2 = sums[3, p] * inv - 1.0
-        n0, n1, n2 = _gradient(gradient_nodes, node_base[p], grid_shape[p], node_strides[p], g0, g1, g2, False)
+        # the force's direction: the penetration-weighted mean of the samples' unit gradients (the gradient at
+        # the centroid, a chord point of a curved patch that lies deeper than its samples, can point anywhere)
+        n0, n1, n2 = sums[7, p], sums[8, p], sums[9, p]
         length = max(math.sqrt(n0 * n0 + n1 * n1 + n2 * n2), 1e-300)
         n0 /= length
         n1 /= length
@@ -559,18 +604,37 @@ def lumped_forces(
         nx = r[0] * n0 + r[1] * n1 + r[2] * n2
         ny = r[3] * n0 + r[4] * n1 + r[5] * n2
         nz = r[6] * n0 + r[7] * n1 + r[8] * n2
-        # velocity of each body at the point: v + ω × (point − subtree_com[root])
+        # δ̇ of δ = the deepest sample's depth: that sample's normal velocity, from its grid point and the grid
+        # gradient there (the centroid's would read tangential sliding into δ̇ where the patch is curved)
+        q0 = sums[4, p] - 1.0
+        q1 = sums[5, p] - 1.0
+        q2 = sums[6, p] - 1.0
+        m0, m1, m2 = _gradient(gradient_nodes, node_base[p], grid_shape[p], node_strides[p], q0, q1, q2, False)
+        mlen = max(math.sqrt(m0 * m0 + m1 * m1 + m2 * m2), 1e-300)
+        m0 /= mlen
+        m1 /= mlen
+        m2 /= mlen
+        k0 = q0 * h + origin[p, 0]
+        k1 = q1 * h + origin[p, 1]
+        k2 = q2 * h + origin[p, 2]
+        dx = r[0] * k0 + r[1] * k1 + r[2] * k2 + xpos[b, 0]
+        dy = r[3] * k0 + r[4] * k1 + r[5] * k2 + xpos[b, 1]
+        dz = r[6] * k0 + r[7] * k1 + r[8] * k2 + xpos[b, 2]
+        mx = r[0] * m0 + r[1] * m1 + r[2] * m2
+        my = r[3] * m0 + r[4] * m1 + r[5] * m2
+        mz = r[6] * m0 + r[7] * m1 + r[8] * m2
+        # velocity of each body at that point: v + ω × (point − subtree_com[root])
         vn = 0.0
         for body, sign in ((a, 1.0), (b, -1.0)):
             root = rootid[body]
             wx, wy, wz = cvel[body, 0], cvel[body, 1], cvel[body, 2]
-            rx = px - subtree_com[root, 0]
-            ry = py - subtree_com[root, 1]
-            rz = pz - subtree_com[root, 2]
+            rx = dx - subtree_com[root, 0]
+            ry = dy - subtree_com[root, 1]
+            rz = dz - subtree_com[root, 2]
             vx = cvel[body, 3] + wy * rz - wz * ry
             vy = cvel[body, 4] + wz * rx - wx * rz
             vz = cvel[body, 5] + wx * ry - wy * rx
-            vn += sign * (nx * vx + ny * vy + nz * vz)
+            vn += sign * (mx * vx + my * vy + mz * vz)
         rate = -vn
         k, e, damping_max, dmax = law[p, 0], law[p, 1], law[p, 2], law[p, 3]
         power = d ** (e - 1.0)

@@ -303,6 +303,7 @@ class ContactModel:
         self._slot_start = (_CHUNK * np.concatenate([[0], np.cumsum(chunks)[:-1]])).astype(np.intp)
         nslot = int(_CHUNK * chunks.sum())
         self._slot_bounds = np.append(self._slot_start, nslot).astype(np.intp)
+        self._slot_patch = np.repeat(np.arange(npatch, dtype=np.intp), np.diff(self._slot_bounds))  # incl. padding
         self._chunk_patch = np.repeat(np.arange(npatch, dtype=np.intp), chunks)
         self._real_slots = np.concatenate(
             [start + np.arange(n, dtype=np.intp) for start, n in zip(self._slot_start, self._counts, strict=True)]
@@ -406,7 +407,7 @@ class ContactModel:
         self._patch_cell_base = np.array([b.cell_offset for b in block_of], dtype=np.float64)
         self._patch_cell_strides = np.ascontiguousarray([b.cell_strides for b in block_of], dtype=np.float64)
         self._patch_cell_upper = np.ascontiguousarray([b.cell_upper[:, 0] for b in block_of], dtype=np.float64)
-        self._sums = np.empty((4, npatch))
+        self._sums = np.empty((10, npatch))  # Σw, Σw·u, the deepest sample's u, Σw·n̂
         self._delta = np.empty(npatch)
         self._patch_grid_shape = np.ascontiguousarray([b.node_upper[:, 0] + 1.0 for b in block_of], dtype=np.float64)
         self._patch_node_strides = np.ascontiguousarray([b.node_strides for b in block_of], dtype=np.int64)
@@ -540,13 +541,16 @@ class ContactModel:
         return near
 
     def _lumped_lookup(self, affine: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Per-patch (internal order) Σw and Σw·u (4, P) and δ = max w (P,), w = max(penetration, 0) per slot.
+        """Per-patch (internal order) Σw, Σw·u and the deepest slot's u (7, P) and δ = max w (P,), w = max(penetration,
+        0) per slot.
 
         Culled or not, the arrays reduced are the same (slots not looked up provably have w = 0), so the sums
         are identical bit for bit.
         """
         if self._compiled and self._cull:
-            self._looked_up = lumped_sums_culled(affine, *self._culled_lookup_tables())
+            *state, sums, delta = self._culled_lookup_tables()
+            args = (*state, self._gradient_rows, self._patch_grid_shape, sums, delta)
+            self._looked_up = lumped_sums_culled(affine, *args)
             return self._sums.copy(), self._delta.copy()
         if self._compiled:
             self._looked_up = self._sample_count
@@ -558,6 +562,10 @@ class ContactModel:
                 self._patch_cell_base,
                 self._patch_cell_strides,
                 self._patch_cell_upper,
+                self._gradient_rows,
+                self._patch_node_base,
+                self._patch_grid_shape,
+                self._patch_node_strides,
                 self._sums,
                 self._delta,
             )
@@ -598,8 +606,22 @@ class ContactModel:
                 self._candidate_slots = self._real_slots[self._candidate]
                 self._reference[stale] = affine[stale]
         np.multiply(u, weighted[0], out=weighted[1:])
-        sums = np.add.reduceat(weighted, self._slot_start, axis=1)
+        npatch = len(self._slot_start)
+        sums = np.zeros((10, npatch))
+        sums[:4] = np.add.reduceat(weighted, self._slot_start, axis=1)
         delta = np.maximum.reduceat(weighted[0], self._slot_start)
+        for p, (lo, n) in enumerate(zip(self._slot_start, self._counts, strict=True)):
+            # the first slot of the patch reaching its δ (the compiled loop keeps the first strict maximum)
+            if delta[p] > 0.0 and n:
+                sums[4:7, p] = u[:, lo + int(np.argmax(weighted[0, lo : lo + n]))]
+        hit = np.flatnonzero(weighted[0] > 0.0)
+        if len(hit):
+            hit_patch = self._slot_patch[hit]
+            gradient = self._gradient_columns(np.take(u, hit, axis=1) - 1.0, self._order[hit_patch])
+            length = np.maximum(np.sqrt(np.einsum("kn,kn->n", gradient, gradient)), 1e-300)
+            unit = gradient * (weighted[0, hit] / length)
+            for axis in range(3):
+                sums[7 + axis] = np.bincount(hit_patch, weights=unit[axis], minlength=npatch)
         return sums, delta
 
     def _lumped(self, data: mujoco.MjData, affine: FloatArray) -> tuple[ContactResult, FloatArray]:
@@ -614,32 +636,45 @@ class ContactModel:
         # From here on every patch at once, in the caller's order, vectors as (3, P) columns; patches out of
         # contact carry finite stand-ins (δ = 0 gives F = 0) and are masked at the end.
         nbody = self._nbody
-        index = sums[1:] / np.maximum(sums[0], 1e-300) - 1.0  # penetration-weighted centroid, grid index
-        gradient = self._gradient_columns(index)
+        npatch = len(delta)
+        index = sums[1:4] / np.maximum(sums[0], 1e-300) - 1.0  # penetration-weighted centroid, grid index
+        deepest = sums[4:7] - 1.0  # the deepest sample, grid index
+        gradient = self._gradient_columns(deepest)
         length = np.sqrt(np.einsum("kp,kp->p", gradient, gradient))
-        local = np.empty((len(delta), 3, 2))
+        mean_normal = sums[7:10]  # Σ w n̂: the force's direction (the centroid's gradient can point anywhere)
+        mean_length = np.sqrt(np.einsum("kp,kp->p", mean_normal, mean_normal))
+        local = np.empty((npatch, 3, 4))
         local[:, :, 0] = (index * self._caller_spacing + self._caller_origin).T
-        local[:, :, 1] = (gradient / np.maximum(length, 1e-300)).T
+        local[:, :, 1] = (mean_normal / np.maximum(mean_length, 1e-300)).T
+        local[:, :, 2] = (deepest * self._caller_spacing + self._caller_origin).T
+        local[:, :, 3] = (gradient / np.maximum(length, 1e-300)).T
         body_b = self._caller_body_b
         world = np.matmul(data.xmat.reshape(-1, 3, 3)[body_b], local)
         point = world[:, :, 0] + data.xpos[body_b]
         normal = world[:, :, 1]
+        deep_point = world[:, :, 2] + data.xpos[body_b]
+        deep_normal = world[:, :, 3]
 
-        # δ̇ = −n·(v_A − v_B)(p) with v(p) = v0 + ω × p, v0 = v − ω × subtree_com[root] per body (cvel is
-        # about the root's subtree COM); n·(Δω × p) = Δω·(p × n), and p × n gives the moments too.
+        # δ̇ of δ (the deepest sample's depth) = −n_d·(v_A − v_B)(p_d) at the deepest sample p_d, n_d the gradient
+        # there (the centroid's normal velocity would read tangential sliding over a curved patch as δ̇), with
+        # v(p) = v0 + ω × p, v0 = v − ω × subtree_com[root] per body (cvel is about the root's subtree COM);
+        # n·(Δω × p) = Δω·(p × n). The force acts along the centroid's n; p × n gives its moments.
         cvel = data.cvel
         spin = cvel[:, :3].T
         crossed = _cross_columns(
-            np.concatenate([spin, point.T], axis=1),
-            np.concatenate([data.subtree_com[self._rootid].T, normal.T], axis=1),
+            np.concatenate([spin, point.T, deep_point.T], axis=1),
+            np.concatenate([data.subtree_com[self._rootid].T, normal.T, deep_normal.T], axis=1),
         )
         velocity = np.empty((6, nbody))
         np.subtract(cvel[:, 3:].T, crossed[:, :nbody], out=velocity[:3])
         velocity[3:] = spin
-        arm = np.empty((6, len(delta)))  # [n; p × n]
+        arm = np.empty((6, npatch))  # [n; p × n]
         arm[:3] = normal.T
-        arm[3:] = crossed[:, nbody:]
-        rate = -np.einsum("kp,kp->p", arm, velocity @ self._difference)
+        arm[3:] = crossed[:, nbody : nbody + npatch]
+        deep_arm = np.empty((6, npatch))
+        deep_arm[:3] = deep_normal.T
+        deep_arm[3:] = crossed[:, nbody + npatch :]
+        rate = -np.einsum("kp,kp->p", deep_arm, velocity @ self._difference)
         k, e, B, dmax = self._caller_law
         force, slope, damping = _contact_law_arrays(delta, rate, k, e, B, dmax)
 
@@ -714,8 +749,8 @@ class ContactModel:
         return self._cull
 
     def _culled_lookup_tables(self) -> tuple[Any, ...]:
-        """The arguments of ``lumped_sums_culled`` after the affine maps: samples, grid tables, culling state (updated
-        in place) and the sums it writes."""
+        """The arguments of ``lumped_sums_culled`` after the affine maps but for the gradient tables (before the last
+        two): samples, grid tables, culling state (updated in place) and the sums it writes."""
         return (
             self._reference,
             self._radius,

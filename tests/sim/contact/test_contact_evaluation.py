@@ -98,10 +98,17 @@ def _reference(
             continue
         weight = penetration[hit]
         centroid = (index[:, hit] * weight).sum(axis=1) / weight.sum()
-        gradient = grid.gradient_at(centroid[:, None])[0]
+        # the force's direction: the penetration-weighted mean of the samples' unit gradients
+        gradients = grid.gradient_at(index[:, hit])
+        mean = (gradients / np.linalg.norm(gradients, axis=1, keepdims=True) * weight[:, None]).sum(axis=0)
         point = xmat[p.body_b] @ (centroid * grid.spacing_m + grid.origin_m) + data.xpos[p.body_b]
-        normal = xmat[p.body_b] @ (gradient / np.linalg.norm(gradient))
-        rate = -float((velocity(p.body_a, point) - velocity(p.body_b, point)) @ normal)
+        normal = xmat[p.body_b] @ (mean / np.linalg.norm(mean))
+        # δ̇: the rate of δ, i.e. the deepest sample's normal velocity (gradient at that sample)
+        deepest = index[:, int(np.argmax(penetration))]
+        deep_gradient = grid.gradient_at(deepest[:, None])[0]
+        deep_point = xmat[p.body_b] @ (deepest * grid.spacing_m + grid.origin_m) + data.xpos[p.body_b]
+        deep_normal = xmat[p.body_b] @ (deep_gradient / np.linalg.norm(deep_gradient))
+        rate = -float((velocity(p.body_a, deep_point) - velocity(p.body_b, deep_point)) @ deep_normal)
         law = {
             "stiffness": p.law.stiffness_si,
             "exponent": p.law.exponent,

@@ -160,6 +160,44 @@ def test_penetration_rate_is_the_time_derivative_of_penetration(slab_grid: Signe
     assert abs(result.penetration_rate_m_s[0]) > 1e-3
 
 
+@pytest.mark.parametrize("compiled", [True, False])
+def test_lumped_penetration_rate_follows_the_deepest_sample_of_a_tilting_patch(
+    slab_grid: SignedDistanceGrid, compiled: bool
+) -> None:
+    # A flat 20 × 20 mm pad, tilted about x so its +y edge dips into the slab, rolls further about x while it
+    # slides along x: δ (the deepest sample's depth) grows at ω × (edge's lever), whereas the penetration-weighted
+    # centroid, nearer the pad's middle, moves into the slab more slowly. δ̇ must be the rate of δ — with the
+    # centroid's normal velocity the eq 2-2 damper reads a wrong (here ~40 % low) rate.
+    model = mujoco.MjModel.from_xml_string(
+        """<mujoco><worldbody><body name="pad" pos="0 0 0.0005"><freejoint/>
+        <inertial pos="0 0 0" mass="1" diaginertia="1e-4 1e-4 1e-4"/></body></worldbody></mujoco>"""
+    )
+    data = mujoco.MjData(model)
+    tilt = np.radians(4.0)
+    data.qpos[3:7] = [np.cos(-tilt / 2), np.sin(-tilt / 2), 0.0, 0.0]  # +y edge down
+    data.qvel[:] = [0.03, 0.0, 0.0, -0.5, 0.0, 0.0]  # slide along x, roll the +y edge further down
+    g = np.linspace(-0.01, 0.01, 11)
+    pad = np.array([[x, y, 0.0] for x in g for y in g])
+    patch = ContactPatch(
+        name="pad", body_a=1, points_a_m=pad, body_b=0, grid="slab", law=CARTILAGE_CARTILAGE_TABLE_3_2
+    )
+    contact = ContactModel(patches=[patch], grids={"slab": slab_grid}, model=model, compiled=compiled)
+    mujoco.mj_forward(model, data)
+    result = contact.evaluate(model, data)
+    assert result.penetration_m[0] > 1e-4
+
+    h = 1e-6
+    qpos = data.qpos.copy()
+    mujoco.mj_integratePos(model, qpos, data.qvel, h)
+    later = mujoco.MjData(model)
+    later.qpos[:], later.qvel[:] = qpos, data.qvel
+    mujoco.mj_forward(model, later)
+    finite_difference = (contact.evaluate(model, later).penetration_m[0] - result.penetration_m[0]) / h
+    # the deepest row sits 10 mm from the pad's centre line: δ̇ = ω × 10 mm × cos(tilt) = 5 mm/s
+    assert finite_difference == pytest.approx(0.5 * 0.01 * np.cos(tilt), rel=1e-3)
+    assert result.penetration_rate_m_s[0] == pytest.approx(finite_difference, rel=1e-3)
+
+
 def test_apply_replaces_its_own_contribution_and_keeps_other_forces(
     slab_grid: SignedDistanceGrid, sphere_cap: np.ndarray
 ) -> None:
