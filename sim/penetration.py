@@ -12,6 +12,11 @@ cartilage): a sample pushed past it reads shallower again, so the guard also fai
 ``READABLE_FRACTION`` of the deepest value its grid holds (*measured*: the distributed run above peaked at
 1.94 mm, then read 0 while the tibia passed through).
 
+Passing through between two checks is caught as well: every cartilage / patello-femoral patch's samples are looked up
+in a signed-distance grid of the opposing *bone* (built once per force field, 2 mm, disk-cached); a sample more
+than ``PASS_THROUGH_MARGIN_M`` inside it fails the run (*measured*: a parametric flexion with the cartilage damping
+at 0 let the tibia pass through the femur within one 20 ms chunk, 34 mm, and end "passed").
+
 Depths checked: every cartilage / patello-femoral patch's δ (lumped: max sample penetration; distributed: the
 same, per patch) and every quasi-static meniscus element's femur and tibia contact, whose δ is the eq 2-3 law
 inverted, δ = (F / k)^(1/e) (the quasi-static solve carries no damping term).
@@ -19,14 +24,23 @@ inverted, δ = (F / k)^(1/e) (the quasi-static solve carries no damping term).
 
 from __future__ import annotations
 
+import weakref
 from typing import Any
 
 import numpy as np
 
+from sim.contact.sdf import SignedDistanceGrid
 from sim.errors import SimulationDiverged
 
 READABLE_FRACTION = 0.8
 """A patch fails once its δ passes this fraction of the deepest penetration its grid can report."""
+
+PASS_THROUGH_MARGIN_M = 1e-3
+"""A cartilage sample more than this deep inside the opposing *bone* has passed through the cartilage between the
+chunks the depth check sees (a fast collapse can carry samples past the shell's mid-thickness within one chunk, and
+the depth read there only falls); 1 mm clears the thinnest mesh cartilage at the depth bound."""
+_BONE_GRID_SPACING_M = 2e-3
+_bone_grids: weakref.WeakKeyDictionary[Any, dict[int, SignedDistanceGrid]] = weakref.WeakKeyDictionary()
 
 
 def deepest_contact(forces: Any) -> tuple[str, float]:
@@ -67,9 +81,10 @@ def _deepest(forces: Any) -> tuple[str, float, float]:
     return name, depth, limit
 
 
-def check_penetration(*, callback: Any, time_s: float) -> None:
+def check_penetration(*, callback: Any, time_s: float, data: Any = None) -> None:
     """Raise SimulationDiverged when the installed force field's deepest contact exceeds its spec's
-    ``contact.max_penetration_mm``; anything else installed as the passive callback is ignored."""
+    ``contact.max_penetration_mm``, or (given the ``mujoco.MjData`` it steps) a patch has passed through
+    (:func:`check_pass_through`); anything else installed as the passive callback is ignored."""
     from sim.model.forcefield import KneeForceField  # the force field imports the stepping helpers
 
     if not isinstance(callback, KneeForceField) or callback.evaluations == 0:
@@ -89,3 +104,42 @@ def check_penetration(*, callback: Any, time_s: float) -> None:
             "start interpenetrating, the load is too high for the contact law, or the contact law is mis-set) — the "
             "run would pass through silently",
         )
+    if data is not None:
+        check_pass_through(callback=callback, data=data, time_s=time_s)
+
+
+def check_pass_through(*, callback: Any, data: Any, time_s: float) -> None:
+    """Raise SimulationDiverged when any sample of a cartilage / patello-femoral patch lies more than
+    ``PASS_THROUGH_MARGIN_M`` inside the bone of the body its patch presses on (``callback``: a
+    ``KneeForceField``; ``data``: the ``mujoco.MjData`` it steps, after ``mj_forward`` or a step; the bones' grids
+    are built on first use)."""
+    contact = getattr(callback, "contact", None)
+    if contact is None:
+        return
+    d = data
+    grids = _bone_grids.get(callback)
+    if grids is None:
+        knee = callback.knee
+        bones = {knee.femur_body: knee.geometry.femur_bone, knee.tibia_body: knee.geometry.tibia_bone}
+        grids = {
+            body: SignedDistanceGrid.from_mesh(
+                mesh=mesh, spacing_m=_BONE_GRID_SPACING_M, band_m=5e-3, name=f"bone of body {body}"
+            )
+            for body, mesh in bones.items()
+        }
+        _bone_grids[callback] = grids
+    for patch in contact.patches:
+        grid = grids.get(patch.body_b)
+        if grid is None:
+            continue
+        ra, rb = d.xmat[patch.body_a].reshape(3, 3), d.xmat[patch.body_b].reshape(3, 3)
+        world = patch.points_a_m @ ra.T + d.xpos[patch.body_a]
+        inside = -float(np.min(grid.distance((world - d.xpos[patch.body_b]) @ rb)))
+        if inside > PASS_THROUGH_MARGIN_M:
+            bone = "femur" if patch.body_b == callback.knee.femur_body else "tibia"
+            raise SimulationDiverged(
+                time_s=time_s,
+                diagnosis=f"contact patch '{patch.name}' has samples {inside * 1e3:.1f} mm inside the {bone}'s bone: "
+                "they passed through the cartilage between two checks (a collapse too fast for the depth check) — "
+                "the run would go on with the bones interpenetrating",
+            )

@@ -122,7 +122,7 @@ def run_steps(
                 if after_step is not None:
                     after_step(done - 1)
                 check_state(model, data)
-                check_penetration(callback=mujoco.get_mjcb_passive(), time_s=float(data.time))
+                check_penetration(callback=mujoco.get_mjcb_passive(), time_s=float(data.time), data=data)
                 if (done - count) // report_every != done // report_every:
                     if cancelled():
                         raise Cancelled(f"cancelled at t = {data.time:.3f} s during {stage}")

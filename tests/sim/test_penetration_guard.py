@@ -3,13 +3,18 @@ deeper than the bound fails the run with a diagnosis naming the patch."""
 
 from __future__ import annotations
 
+import mujoco
 import pytest
 from pydantic import ValidationError
 
 from schemas import KneeModelSpec
 from schemas.knee import DISTRIBUTED_CONTACT_CONTEXT
 from schemas.scenarios import CompressionSpec
+from sim.contact.sdf import SignedDistanceGrid
 from sim.errors import SimulationDiverged
+from sim.geometry.parts import KneeGeometry
+from sim.model.assembly import assemble_knee
+from sim.penetration import check_pass_through
 from sim.scenarios import compression
 
 SHORT = CompressionSpec(ramp_time_s=0.3, settle_time_s=0.05, menisci="off")
@@ -52,3 +57,29 @@ def test_the_default_compression_stays_within_the_bound() -> None:
     """The guard does not fire on the default case (800 N: δ ≈ 1.1 mm per compartment)."""
     result = compression.run(KneeModelSpec(), SHORT)
     assert result.variants[0].load_N[-1] == pytest.approx(800.0)
+
+
+def test_cartilage_samples_inside_the_opposing_bone_fail_the_run(
+    default_spec: KneeModelSpec,
+    parametric_geometry: KneeGeometry,
+    parametric_grids: dict[str, SignedDistanceGrid],
+) -> None:
+    """A collapse fast enough to carry samples past the cartilage shell's mid-thickness between two checks reads
+    shallower and then 0 (measured: a flexion with the cartilage damping at 0 ended 'passed', the tibia 34 mm into
+    the femur): the guard also looks the samples up in the opposing bone."""
+    knee = assemble_knee(
+        spec=default_spec, menisci=False, geometry=parametric_geometry, grids=parametric_grids, gravity=False
+    )
+    m = knee.knee.model
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    check_pass_through(callback=knee.forces, data=d, time_s=0.0)  # at rest every sample is outside the bones
+    z = int(m.jnt_qposadr[knee.knee.tibia_joints["tz"]])
+    d.qpos[z] += 3.5e-3  # within the cartilage (4 mm): a depth the depth check reads, not a pass-through
+    mujoco.mj_forward(m, d)
+    check_pass_through(callback=knee.forces, data=d, time_s=0.0)
+    d.qpos[z] += 4.0e-3  # 7.5 mm up: the tibial cartilage's top reaches into the femur's bone
+    mujoco.mj_forward(m, d)
+    with pytest.raises(SimulationDiverged) as err:
+        check_pass_through(callback=knee.forces, data=d, time_s=0.0)
+    assert "contact patch 'tf_" in err.value.diagnosis and "inside the femur's bone" in err.value.diagnosis
