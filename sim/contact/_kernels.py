@@ -58,6 +58,33 @@ def _penetration(
 
 
 @njit(cache=True, inline="always")
+def _distance_gradient(
+    cells: np.ndarray, base: float, strides: np.ndarray, upper: np.ndarray, u0: float, u1: float, u2: float
+) -> tuple[float, float, float]:
+    """Gradient of the cell's trilinear *distance* (−penetration) at shifted index (u0, u1, u2), per index unit
+    (``_lookup.cell_gradients``): the derivative of the interpolant ``_penetration`` evaluates, so δ̇ from it is
+    the time derivative of the penetration read."""
+    c0 = math.floor(u0)
+    c1 = math.floor(u1)
+    c2 = math.floor(u2)
+    fx = u0 - c0
+    fy = u1 - c1
+    fz = u2 - c2
+    row = int(
+        base
+        + strides[0] * _clip_cell(c0, upper[0])
+        + strides[1] * _clip_cell(c1, upper[1])
+        + strides[2] * _clip_cell(c2, upper[2])
+    )
+    c = cells[row]
+    return (
+        -(c[1] + c[4] * fy + c[5] * fz + c[7] * fy * fz),
+        -(c[2] + c[4] * fx + c[6] * fz + c[7] * fx * fz),
+        -(c[3] + c[5] * fx + c[6] * fy + c[7] * fx * fy),
+    )
+
+
+@njit(cache=True, inline="always")
 def _gradient(
     nodes: np.ndarray,
     base: int,
@@ -123,16 +150,13 @@ def _patch_sums(
     cell_upper: np.ndarray,
     candidate: np.ndarray,
     only_candidates: bool,
-    gradient_nodes: np.ndarray,
-    node_base: np.ndarray,
-    grid_shape: np.ndarray,
-    node_strides: np.ndarray,
     sums: np.ndarray,
     delta: np.ndarray,
 ) -> int:
-    """Σw, Σw·u, the deepest sample's u, Σw·n̂ (n̂ the unit grid gradient at the sample) and max w of patch p over
-    its samples (only the flagged ones if ``only_candidates``), written to ``sums[:, p]`` (rows 0, 1–3, 4–6, 7–9)
-    and ``delta[p]``; returns the number of samples looked up."""
+    """Σw, Σw·u, the deepest sample's u, Σw·n̂ (n̂ the unit gradient of the cell's trilinear distance at the
+    sample), the deepest sample's n̂ and max w of patch p over its samples (only the flagged ones if
+    ``only_candidates``), written to ``sums[:, p]`` (rows 0, 1–3, 4–6, 7–9, 10–12) and ``delta[p]``; returns the
+    number of samples looked up."""
     s0 = 0.0
     s1 = 0.0
     s2 = 0.0
@@ -144,6 +168,9 @@ def _patch_sums(
     n0 = 0.0
     n1 = 0.0
     n2 = 0.0
+    e0 = 0.0
+    e1 = 0.0
+    e2 = 0.0
     looked_up = 0
     for s in range(patch_start[p], patch_start[p + 1]):
         if only_candidates and not candidate[s]:
@@ -156,18 +183,19 @@ def _patch_sums(
             s1 += w * u0
             s2 += w * u1
             s3 += w * u2
-            g0, g1, g2 = _gradient(
-                gradient_nodes, node_base[p], grid_shape[p], node_strides[p], u0 - 1.0, u1 - 1.0, u2 - 1.0, False
-            )
-            scale = w / max(math.sqrt(g0 * g0 + g1 * g1 + g2 * g2), 1e-300)
-            n0 += scale * g0
-            n1 += scale * g1
-            n2 += scale * g2
+            g0, g1, g2 = _distance_gradient(cells, cell_base[p], cell_strides[p], cell_upper[p], u0, u1, u2)
+            inv = 1.0 / max(math.sqrt(g0 * g0 + g1 * g1 + g2 * g2), 1e-300)
+            n0 += w * inv * g0
+            n1 += w * inv * g1
+            n2 += w * inv * g2
             if w > deepest:
                 deepest = w
                 d0 = u0
                 d1 = u1
                 d2 = u2
+                e0 = inv * g0
+                e1 = inv * g1
+                e2 = inv * g2
     sums[0, p] = s0
     sums[1, p] = s1
     sums[2, p] = s2
@@ -178,6 +206,9 @@ def _patch_sums(
     sums[7, p] = n0
     sums[8, p] = n1
     sums[9, p] = n2
+    sums[10, p] = e0
+    sums[11, p] = e1
+    sums[12, p] = e2
     delta[p] = deepest
     return looked_up
 
@@ -191,15 +222,11 @@ def lumped_sums(
     cell_base: np.ndarray,
     cell_strides: np.ndarray,
     cell_upper: np.ndarray,
-    gradient_nodes: np.ndarray,
-    node_base: np.ndarray,
-    grid_shape: np.ndarray,
-    node_strides: np.ndarray,
     sums: np.ndarray,
     delta: np.ndarray,
 ) -> None:
-    """Per patch p: Σw, Σw·u (u the shifted index), the deepest sample's u and Σw·n̂ (unit grid gradients at the
-    samples) into ``sums`` (10, P) and δ = max w into ``delta`` (P,).
+    """Per patch p: Σw, Σw·u (u the shifted index), the deepest sample's u, Σw·n̂ and the deepest sample's n̂ (n̂
+    the unit gradient of the cell's trilinear distance) into ``sums`` (13, P) and δ = max w into ``delta`` (P,).
 
     Args:
         affine: (P, 3, 4) body-A point (m) → shifted grid index of the patch's grid, per patch.
@@ -207,15 +234,12 @@ def lumped_sums(
         patch_start: (P + 1,) first sample of each patch, and S.
         cells: (rows, 8) combined cell-coefficient table of all grids.
         cell_base: (P,) first row of each patch's grid; cell_strides (P, 3); cell_upper (P, 3) = grid shape.
-        gradient_nodes: (nodes, 3) node-major gradients of all grids; node_base (P,), grid_shape (P, 3),
-            node_strides (P, 3): each patch's grid in it.
     """
     no_flags = np.zeros(0, dtype=np.bool_)
     for p in range(affine.shape[0]):
         _patch_sums(
-            p, affine[p], points, patch_start, cells, cell_base, cell_strides, cell_upper, no_flags, False,
-            gradient_nodes, node_base, grid_shape, node_strides, sums, delta,
-        )  # fmt: skip
+            p, affine[p], points, patch_start, cells, cell_base, cell_strides, cell_upper, no_flags, False, sums, delta
+        )
 
 
 @njit(cache=True)
@@ -236,8 +260,6 @@ def lumped_sums_culled(
     near_cells: np.ndarray,
     far_penetration: np.ndarray,
     candidate: np.ndarray,
-    gradient_nodes: np.ndarray,
-    grid_shape: np.ndarray,
     sums: np.ndarray,
     delta: np.ndarray,
 ) -> int:
@@ -255,8 +277,7 @@ def lumped_sums_culled(
     Args beyond :func:`lumped_sums`: reference (P, 3, 4) the affine maps of the last full lookups (updated);
     radius (P,) the largest sample distance from body A's origin, m; move_limit (P,) cells; clearance (nodes,)
         cells; node_base (P,), node_strides (P, 3) of each patch's grid; near_cells (P,); far_penetration (P,) m
-        (−inf: no distance test); candidate (S,) flags (updated); gradient_nodes, grid_shape as
-        :func:`lumped_sums`.
+        (−inf: no distance test); candidate (S,) flags (updated).
 
     Returns:
         the number of samples looked up.
@@ -294,9 +315,8 @@ def lumped_sums_culled(
                     near = w >= far_penetration[p]
                 candidate[s] = near
         looked_up += _patch_sums(
-            p, a, points, patch_start, cells, cell_base, cell_strides, cell_upper, candidate, not refresh,
-            gradient_nodes, node_base, grid_shape, node_strides, sums, delta,
-        )  # fmt: skip
+            p, a, points, patch_start, cells, cell_base, cell_strides, cell_upper, candidate, not refresh, sums, delta
+        )
     return looked_up
 
 
@@ -563,7 +583,8 @@ def lumped_forces(
     cancelling the elastic force); eq 2-2/2-3 with law[p] = (k N/m^e, e, B N·s/m, d_max m).
 
     Args:
-        sums: (10, P) Σw, Σw·u, the deepest sample's u and Σw·n̂ from :func:`lumped_sums`; delta (P,) m.
+        sums: (13, P) Σw, Σw·u, the deepest sample's u, Σw·n̂, the deepest sample's n̂ from :func:`lumped_sums`;
+            delta (P,) m.
         origin (P, 3) m, spacing (P,) m, grid_shape (P, 3), node_strides (P, 3), node_base (P,): the patch's grid;
             gradient_nodes (nodes, 3) node-major gradients of all grids.
         xpos, xmat (nbody, 9), xipos, cvel (nbody, 6), subtree_com: MuJoCo data arrays.
@@ -584,8 +605,8 @@ def lumped_forces(
         g0 = sums[1, p] * inv - 1.0
         g1 = sums[2, p] * inv - 1.0
         g2 = sums[3, p] * inv - 1.0
-        # the force's direction: the penetration-weighted mean of the samples' unit gradients (the gradient at
-        # the centroid, a chord point of a curved patch that lies deeper than its samples, can point anywhere)
+        # the force's direction: the penetration-weighted mean of the samples' unit distance gradients (the
+        # gradient at the centroid, a chord point of a curved patch deeper than its samples, can point anywhere)
         n0, n1, n2 = sums[7, p], sums[8, p], sums[9, p]
         length = max(math.sqrt(n0 * n0 + n1 * n1 + n2 * n2), 1e-300)
         n0 /= length
@@ -604,16 +625,12 @@ def lumped_forces(
         nx = r[0] * n0 + r[1] * n1 + r[2] * n2
         ny = r[3] * n0 + r[4] * n1 + r[5] * n2
         nz = r[6] * n0 + r[7] * n1 + r[8] * n2
-        # δ̇ of δ = the deepest sample's depth: that sample's normal velocity, from its grid point and the grid
-        # gradient there (the centroid's would read tangential sliding into δ̇ where the patch is curved)
+        # δ̇ of δ = the deepest sample's depth: that sample's normal velocity, from its grid point and the unit
+        # gradient of its cell's distance (the centroid's would read tangential sliding into δ̇ on a curved patch)
         q0 = sums[4, p] - 1.0
         q1 = sums[5, p] - 1.0
         q2 = sums[6, p] - 1.0
-        m0, m1, m2 = _gradient(gradient_nodes, node_base[p], grid_shape[p], node_strides[p], q0, q1, q2, False)
-        mlen = max(math.sqrt(m0 * m0 + m1 * m1 + m2 * m2), 1e-300)
-        m0 /= mlen
-        m1 /= mlen
-        m2 /= mlen
+        m0, m1, m2 = sums[10, p], sums[11, p], sums[12, p]
         k0 = q0 * h + origin[p, 0]
         k1 = q1 * h + origin[p, 1]
         k2 = q2 * h + origin[p, 2]

@@ -34,6 +34,7 @@ from sim.contact.sdf import OUTSIDE_DISTANCE_M, FloatArray, SignedDistanceGrid
 __all__ = [
     "DANGER_TOLERANCE_M",
     "GridTables",
+    "cell_gradients",
     "clip_cells",
     "corner_offsets",
     "evaluate_cells",
@@ -167,6 +168,20 @@ def evaluate_cells(cells: FloatArray, row: FloatArray, fraction: FloatArray) -> 
     high *= fx
     low += high
     return low
+
+
+def cell_gradients(cells: FloatArray, row: FloatArray, fraction: FloatArray) -> FloatArray:
+    """(3, n) gradient of the trilinear *distance* (−penetration) of the cells ``row`` at in-cell ``fraction``
+    (3, n), per index unit: the derivative of what :func:`evaluate_cells` evaluates."""
+    c = np.take(cells, row.astype(np.intp), axis=0, mode="clip")
+    fx, fy, fz = fraction
+    return -np.stack(
+        [
+            c[:, 1] + c[:, 4] * fy + c[:, 5] * fz + c[:, 7] * fy * fz,
+            c[:, 2] + c[:, 4] * fx + c[:, 6] * fz + c[:, 7] * fx * fz,
+            c[:, 3] + c[:, 5] * fx + c[:, 6] * fy + c[:, 7] * fx * fy,
+        ]
+    )
 
 
 def penetration(tables: GridTables, index: FloatArray) -> FloatArray:

@@ -32,7 +32,7 @@ import trimesh
 from numpy.typing import NDArray
 
 from sim.contact._kernels import affine_maps, lumped_forces, lumped_sums, lumped_sums_culled
-from sim.contact._lookup import clip_cells, evaluate_cells, grid_tables
+from sim.contact._lookup import cell_gradients, clip_cells, evaluate_cells, grid_tables
 from sim.contact._lookup import corner_offsets as corner_offsets_of
 from sim.contact.sdf import FloatArray, SignedDistanceGrid
 from sim.forces._checks import check_non_negative, check_positive
@@ -407,7 +407,7 @@ class ContactModel:
         self._patch_cell_base = np.array([b.cell_offset for b in block_of], dtype=np.float64)
         self._patch_cell_strides = np.ascontiguousarray([b.cell_strides for b in block_of], dtype=np.float64)
         self._patch_cell_upper = np.ascontiguousarray([b.cell_upper[:, 0] for b in block_of], dtype=np.float64)
-        self._sums = np.empty((10, npatch))  # Σw, Σw·u, the deepest sample's u, Σw·n̂
+        self._sums = np.empty((13, npatch))  # Σw, Σw·u, the deepest sample's u, Σw·n̂, the deepest's n̂
         self._delta = np.empty(npatch)
         self._patch_grid_shape = np.ascontiguousarray([b.node_upper[:, 0] + 1.0 for b in block_of], dtype=np.float64)
         self._patch_node_strides = np.ascontiguousarray([b.node_strides for b in block_of], dtype=np.int64)
@@ -548,9 +548,7 @@ class ContactModel:
         are identical bit for bit.
         """
         if self._compiled and self._cull:
-            *state, sums, delta = self._culled_lookup_tables()
-            args = (*state, self._gradient_rows, self._patch_grid_shape, sums, delta)
-            self._looked_up = lumped_sums_culled(affine, *args)
+            self._looked_up = lumped_sums_culled(affine, *self._culled_lookup_tables())
             return self._sums.copy(), self._delta.copy()
         if self._compiled:
             self._looked_up = self._sample_count
@@ -562,10 +560,6 @@ class ContactModel:
                 self._patch_cell_base,
                 self._patch_cell_strides,
                 self._patch_cell_upper,
-                self._gradient_rows,
-                self._patch_node_base,
-                self._patch_grid_shape,
-                self._patch_node_strides,
                 self._sums,
                 self._delta,
             )
@@ -607,22 +601,39 @@ class ContactModel:
                 self._reference[stale] = affine[stale]
         np.multiply(u, weighted[0], out=weighted[1:])
         npatch = len(self._slot_start)
-        sums = np.zeros((10, npatch))
+        sums = np.zeros((13, npatch))
         sums[:4] = np.add.reduceat(weighted, self._slot_start, axis=1)
         delta = np.maximum.reduceat(weighted[0], self._slot_start)
-        for p, (lo, n) in enumerate(zip(self._slot_start, self._counts, strict=True)):
-            # the first slot of the patch reaching its δ (the compiled loop keeps the first strict maximum)
-            if delta[p] > 0.0 and n:
-                sums[4:7, p] = u[:, lo + int(np.argmax(weighted[0, lo : lo + n]))]
         hit = np.flatnonzero(weighted[0] > 0.0)
         if len(hit):
+            # unit gradients of the cells' trilinear distance at the penetrating slots
+            unit = np.zeros((3, u.shape[1]))
+            gradient = self._distance_gradients(u)[:, hit]
+            unit[:, hit] = gradient / np.maximum(np.sqrt(np.einsum("kn,kn->n", gradient, gradient)), 1e-300)
             hit_patch = self._slot_patch[hit]
-            gradient = self._gradient_columns(np.take(u, hit, axis=1) - 1.0, self._order[hit_patch])
-            length = np.maximum(np.sqrt(np.einsum("kn,kn->n", gradient, gradient)), 1e-300)
-            unit = gradient * (weighted[0, hit] / length)
             for axis in range(3):
-                sums[7 + axis] = np.bincount(hit_patch, weights=unit[axis], minlength=npatch)
+                sums[7 + axis] = np.bincount(hit_patch, weights=weighted[0, hit] * unit[axis, hit], minlength=npatch)
+            for p, (lo, n) in enumerate(zip(self._slot_start, self._counts, strict=True)):
+                # the first slot of the patch reaching its δ (the compiled loop keeps the first strict maximum)
+                if delta[p] > 0.0 and n:
+                    deepest = lo + int(np.argmax(weighted[0, lo : lo + n]))
+                    sums[4:7, p] = u[:, deepest]
+                    sums[10:13, p] = unit[:, deepest]
         return sums, delta
+
+    def _distance_gradients(self, u: FloatArray) -> FloatArray:
+        """(3, n) gradient of each slot's cell's trilinear distance at shifted indices ``u`` (3, n), per index unit
+        (all slots, every grid block): the derivative of the interpolant :meth:`_penetration` evaluates."""
+        floor = np.floor(u)
+        row = np.empty(u.shape[1])
+        for lo, hi, block in self._full_bounds:
+            if hi > lo:
+                cell = floor[:, lo:hi].copy()
+                clip_cells(cell, block.cell_upper)
+                np.dot(block.cell_strides, cell, out=row[lo:hi])
+                if block.cell_offset:
+                    row[lo:hi] += block.cell_offset
+        return cell_gradients(self._cells, row, u - floor)
 
     def _lumped(self, data: mujoco.MjData, affine: FloatArray) -> tuple[ContactResult, FloatArray]:
         sums, delta = self._lumped_lookup(affine)
@@ -639,15 +650,13 @@ class ContactModel:
         npatch = len(delta)
         index = sums[1:4] / np.maximum(sums[0], 1e-300) - 1.0  # penetration-weighted centroid, grid index
         deepest = sums[4:7] - 1.0  # the deepest sample, grid index
-        gradient = self._gradient_columns(deepest)
-        length = np.sqrt(np.einsum("kp,kp->p", gradient, gradient))
         mean_normal = sums[7:10]  # Σ w n̂: the force's direction (the centroid's gradient can point anywhere)
         mean_length = np.sqrt(np.einsum("kp,kp->p", mean_normal, mean_normal))
         local = np.empty((npatch, 3, 4))
         local[:, :, 0] = (index * self._caller_spacing + self._caller_origin).T
         local[:, :, 1] = (mean_normal / np.maximum(mean_length, 1e-300)).T
         local[:, :, 2] = (deepest * self._caller_spacing + self._caller_origin).T
-        local[:, :, 3] = (gradient / np.maximum(length, 1e-300)).T
+        local[:, :, 3] = sums[10:13].T  # the deepest sample's unit normal
         body_b = self._caller_body_b
         world = np.matmul(data.xmat.reshape(-1, 3, 3)[body_b], local)
         point = world[:, :, 0] + data.xpos[body_b]
@@ -749,8 +758,8 @@ class ContactModel:
         return self._cull
 
     def _culled_lookup_tables(self) -> tuple[Any, ...]:
-        """The arguments of ``lumped_sums_culled`` after the affine maps but for the gradient tables (before the last
-        two): samples, grid tables, culling state (updated in place) and the sums it writes."""
+        """The arguments of ``lumped_sums_culled`` after the affine maps: samples, grid tables, culling state (updated
+        in place) and the sums it writes."""
         return (
             self._reference,
             self._radius,

@@ -104,14 +104,10 @@ def base_forces(
     if cull:
         looked_up = lumped_sums_culled(
             affine, reference, radius, move_limit, points, bounds, cells, cell_base, cell_strides, cell_upper,
-            clearance, node_base, node_strides, near_cells, far_penetration, candidate, gradient_rows, grid_shape,
-            sums, delta,
+            clearance, node_base, node_strides, near_cells, far_penetration, candidate, sums, delta,
         )  # fmt: skip
     else:
-        lumped_sums(
-            affine, points, bounds, cells, cell_base, cell_strides, cell_upper, gradient_rows, node_base, grid_shape,
-            node_strides, sums, delta,
-        )  # fmt: skip
+        lumped_sums(affine, points, bounds, cells, cell_base, cell_strides, cell_upper, sums, delta)
         looked_up = points.shape[0]
     contact_wrench[:, :] = 0.0
     lumped_forces(

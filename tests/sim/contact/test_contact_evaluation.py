@@ -71,6 +71,19 @@ def _free_bodies(count: int, *, timestep_s: float = 1e-3, gravity: float = 0.0) 
     )
 
 
+def _interpolant_gradient(grid: SignedDistanceGrid, index: np.ndarray) -> np.ndarray:
+    """(n, 3) gradient of the trilinear distance at (3, n) fractional indices, per index unit: the interpolant is
+    linear along each axis within a cell, so its derivative along an axis is its value on the cell's far face
+    minus its value on the near face (both by ``map_coordinates``)."""
+    out = np.empty((index.shape[1], 3))
+    for axis in range(3):
+        near, far = index.copy(), index.copy()
+        near[axis] = np.floor(index[axis])
+        far[axis] = near[axis] + 1.0
+        out[:, axis] = grid.distance_at(far) - grid.distance_at(near)
+    return out
+
+
 def _reference(
     patches: list[ContactPatch], grids: dict[str, SignedDistanceGrid], data: mujoco.MjData, nbody: int
 ) -> tuple[dict[str, np.ndarray], np.ndarray]:
@@ -98,14 +111,16 @@ def _reference(
             continue
         weight = penetration[hit]
         centroid = (index[:, hit] * weight).sum(axis=1) / weight.sum()
-        # the force's direction: the penetration-weighted mean of the samples' unit gradients
-        gradients = grid.gradient_at(index[:, hit])
-        mean = (gradients / np.linalg.norm(gradients, axis=1, keepdims=True) * weight[:, None]).sum(axis=0)
+        # the force's direction: the penetration-weighted mean of the samples' unit distance gradients (the
+        # trilinear interpolant's own derivative, here by central differences within the cell)
+        gradients = _interpolant_gradient(grid, index[:, hit])
+        units = gradients / np.linalg.norm(gradients, axis=1, keepdims=True)
+        mean = (units * weight[:, None]).sum(axis=0)
         point = xmat[p.body_b] @ (centroid * grid.spacing_m + grid.origin_m) + data.xpos[p.body_b]
         normal = xmat[p.body_b] @ (mean / np.linalg.norm(mean))
         # δ̇: the rate of δ, i.e. the deepest sample's normal velocity (gradient at that sample)
         deepest = index[:, int(np.argmax(penetration))]
-        deep_gradient = grid.gradient_at(deepest[:, None])[0]
+        deep_gradient = _interpolant_gradient(grid, deepest[:, None])[0]
         deep_point = xmat[p.body_b] @ (deepest * grid.spacing_m + grid.origin_m) + data.xpos[p.body_b]
         deep_normal = xmat[p.body_b] @ (deep_gradient / np.linalg.norm(deep_gradient))
         rate = -float((velocity(p.body_a, deep_point) - velocity(p.body_b, deep_point)) @ deep_normal)
