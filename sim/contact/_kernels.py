@@ -35,22 +35,28 @@ def _clip_cell(value: float, upper: float) -> float:
 
 
 @njit(cache=True, inline="always")
-def _penetration(
-    cells: np.ndarray, base: float, strides: np.ndarray, upper: np.ndarray, u0: float, u1: float, u2: float
-) -> float:
-    """Trilinear penetration (m) at shifted fractional index (u0, u1, u2) of one grid (``_lookup.penetration``)."""
+def _cell(
+    base: float, strides: np.ndarray, upper: np.ndarray, u0: float, u1: float, u2: float
+) -> tuple[int, float, float, float]:
+    """(row of the cell table, in-cell fractions fx, fy, fz) of shifted fractional index (u0, u1, u2)."""
     c0 = math.floor(u0)
     c1 = math.floor(u1)
     c2 = math.floor(u2)
-    fx = u0 - c0
-    fy = u1 - c1
-    fz = u2 - c2
     row = int(
         base
         + strides[0] * _clip_cell(c0, upper[0])
         + strides[1] * _clip_cell(c1, upper[1])
         + strides[2] * _clip_cell(c2, upper[2])
     )
+    return row, u0 - c0, u1 - c1, u2 - c2
+
+
+@njit(cache=True, inline="always")
+def _penetration(
+    cells: np.ndarray, base: float, strides: np.ndarray, upper: np.ndarray, u0: float, u1: float, u2: float
+) -> float:
+    """Trilinear penetration (m) at shifted fractional index (u0, u1, u2) of one grid (``_lookup.penetration``)."""
+    row, fx, fy, fz = _cell(base, strides, upper, u0, u1, u2)
     c = cells[row]
     low = c[0] + c[3] * fz + (c[2] + c[6] * fz) * fy
     high = (c[1] + c[5] * fz + (c[4] + c[7] * fz) * fy) * fx
@@ -64,18 +70,7 @@ def _distance_gradient(
     """Gradient of the cell's trilinear *distance* (−penetration) at shifted index (u0, u1, u2), per index unit
     (``_lookup.cell_gradients``): the derivative of the interpolant ``_penetration`` evaluates, so δ̇ from it is
     the time derivative of the penetration read."""
-    c0 = math.floor(u0)
-    c1 = math.floor(u1)
-    c2 = math.floor(u2)
-    fx = u0 - c0
-    fy = u1 - c1
-    fz = u2 - c2
-    row = int(
-        base
-        + strides[0] * _clip_cell(c0, upper[0])
-        + strides[1] * _clip_cell(c1, upper[1])
-        + strides[2] * _clip_cell(c2, upper[2])
-    )
+    row, fx, fy, fz = _cell(base, strides, upper, u0, u1, u2)
     c = cells[row]
     return (
         -(c[1] + c[4] * fy + c[5] * fz + c[7] * fy * fz),
@@ -196,19 +191,8 @@ def _patch_sums(
                 e0 = inv * g0
                 e1 = inv * g1
                 e2 = inv * g2
-    sums[0, p] = s0
-    sums[1, p] = s1
-    sums[2, p] = s2
-    sums[3, p] = s3
-    sums[4, p] = d0
-    sums[5, p] = d1
-    sums[6, p] = d2
-    sums[7, p] = n0
-    sums[8, p] = n1
-    sums[9, p] = n2
-    sums[10, p] = e0
-    sums[11, p] = e1
-    sums[12, p] = e2
+    for i, value in enumerate((s0, s1, s2, s3, d0, d1, d2, n0, n1, n2, e0, e1, e2)):
+        sums[i, p] = value
     delta[p] = deepest
     return looked_up
 
@@ -549,6 +533,16 @@ def element_contacts(
     return looked_up
 
 
+@njit(cache=True, inline="always")
+def _rotate(r: np.ndarray, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """The row-major 3 × 3 rotation ``r`` (9,) applied to (x, y, z)."""
+    return (
+        r[0] * x + r[1] * y + r[2] * z,
+        r[3] * x + r[4] * y + r[5] * z,
+        r[6] * x + r[7] * y + r[8] * z,
+    )
+
+
 @njit(cache=True)
 def lumped_forces(
     sums: np.ndarray,
@@ -619,12 +613,11 @@ def lumped_forces(
         b = body_b[p]
         a = body_a[p]
         r = xmat[b]
-        px = r[0] * l0 + r[1] * l1 + r[2] * l2 + xpos[b, 0]
-        py = r[3] * l0 + r[4] * l1 + r[5] * l2 + xpos[b, 1]
-        pz = r[6] * l0 + r[7] * l1 + r[8] * l2 + xpos[b, 2]
-        nx = r[0] * n0 + r[1] * n1 + r[2] * n2
-        ny = r[3] * n0 + r[4] * n1 + r[5] * n2
-        nz = r[6] * n0 + r[7] * n1 + r[8] * n2
+        px, py, pz = _rotate(r, l0, l1, l2)
+        px += xpos[b, 0]
+        py += xpos[b, 1]
+        pz += xpos[b, 2]
+        nx, ny, nz = _rotate(r, n0, n1, n2)
         # δ̇ of δ = the deepest sample's depth: that sample's normal velocity, from its grid point and the unit
         # gradient of its cell's distance (the centroid's would read tangential sliding into δ̇ on a curved patch)
         q0 = sums[4, p] - 1.0
@@ -634,12 +627,11 @@ def lumped_forces(
         k0 = q0 * h + origin[p, 0]
         k1 = q1 * h + origin[p, 1]
         k2 = q2 * h + origin[p, 2]
-        dx = r[0] * k0 + r[1] * k1 + r[2] * k2 + xpos[b, 0]
-        dy = r[3] * k0 + r[4] * k1 + r[5] * k2 + xpos[b, 1]
-        dz = r[6] * k0 + r[7] * k1 + r[8] * k2 + xpos[b, 2]
-        mx = r[0] * m0 + r[1] * m1 + r[2] * m2
-        my = r[3] * m0 + r[4] * m1 + r[5] * m2
-        mz = r[6] * m0 + r[7] * m1 + r[8] * m2
+        dx, dy, dz = _rotate(r, k0, k1, k2)
+        dx += xpos[b, 0]
+        dy += xpos[b, 1]
+        dz += xpos[b, 2]
+        mx, my, mz = _rotate(r, m0, m1, m2)
         # velocity of each body at that point: v + ω × (point − subtree_com[root])
         vn = 0.0
         for body, sign in ((a, 1.0), (b, -1.0)):

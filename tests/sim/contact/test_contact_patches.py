@@ -125,6 +125,16 @@ def test_forces_on_the_two_bodies_are_equal_and_opposite_and_conserve_momentum(
     assert not mujoco_warnings(data)
 
 
+def _advanced(model: mujoco.MjModel, data: mujoco.MjData, h: float) -> mujoco.MjData:
+    """A copy of the state moved on by h seconds at its velocities (positions integrated, forward computed)."""
+    qpos = data.qpos.copy()
+    mujoco.mj_integratePos(model, qpos, data.qvel, h)
+    later = mujoco.MjData(model)
+    later.qpos[:], later.qvel[:] = qpos, data.qvel
+    mujoco.mj_forward(model, later)
+    return later
+
+
 def test_penetration_rate_is_the_time_derivative_of_penetration(slab_grid: SignedDistanceGrid) -> None:
     # A single sample on a child body of a moving, spinning free root: cvel's reference point (the root's
     # subtree COM) differs from the body, so a wrong convention shows as a wrong rate.
@@ -148,12 +158,7 @@ def test_penetration_rate_is_the_time_derivative_of_penetration(slab_grid: Signe
     assert result.penetration_m[0] > 0.0
 
     h = 1e-7
-    qpos = data.qpos.copy()
-    mujoco.mj_integratePos(model, qpos, data.qvel, h)
-    later = mujoco.MjData(model)
-    later.qpos[:], later.qvel[:] = qpos, data.qvel
-    mujoco.mj_forward(model, later)
-    moved = contact.evaluate(model, later)
+    moved = contact.evaluate(model, _advanced(model, data, h))
 
     finite_difference = (moved.penetration_m[0] - result.penetration_m[0]) / h
     assert result.penetration_rate_m_s[0] == pytest.approx(finite_difference, rel=1e-4, abs=1e-8)
@@ -187,12 +192,8 @@ def test_lumped_penetration_rate_follows_the_deepest_sample_of_a_tilting_patch(
     assert result.penetration_m[0] > 1e-4
 
     h = 1e-6
-    qpos = data.qpos.copy()
-    mujoco.mj_integratePos(model, qpos, data.qvel, h)
-    later = mujoco.MjData(model)
-    later.qpos[:], later.qvel[:] = qpos, data.qvel
-    mujoco.mj_forward(model, later)
-    finite_difference = (contact.evaluate(model, later).penetration_m[0] - result.penetration_m[0]) / h
+    later = contact.evaluate(model, _advanced(model, data, h))
+    finite_difference = (later.penetration_m[0] - result.penetration_m[0]) / h
     # the deepest row sits 10 mm from the pad's centre line: δ̇ = ω × 10 mm × cos(tilt) = 5 mm/s
     assert finite_difference == pytest.approx(0.5 * 0.01 * np.cos(tilt), rel=1e-3)
     assert result.penetration_rate_m_s[0] == pytest.approx(finite_difference, rel=1e-3)
