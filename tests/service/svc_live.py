@@ -127,8 +127,23 @@ class LiveService:
         return f"http://127.0.0.1:{self.port}"
 
     def token(self, name: str) -> str:
-        out = kneesim("token", "create", "--name", name, "--data-dir", str(self.data_dir), env=self.env)
-        return out.stdout.strip().splitlines()[-1]
+        """A new token for owner ``name``, stored in this service's job store.
+
+        Created here with the job store's own functions, what `kneesim token create` runs (service/cli_service.py),
+        not through that command: a CLI process costs ~1.5–2 s of imports and the suite creates ~40 tokens. The
+        command itself is tested in tests/service/test_cli.py (and `token list` / `revoke` where they are used).
+        """
+        from service.store.db import engine_for, init_database, session_scope
+        from service.store.tokens import create_token
+
+        # Settings.from_env's database for this data dir, unless the service's environment names another one.
+        url = self.env.get("KNEESIM_DATABASE_URL") or f"sqlite:///{self.data_dir.expanduser().resolve() / 'kneesim.db'}"
+        init_database(url=url)
+        try:
+            with session_scope(url=url) as session:
+                return create_token(session, name=name)
+        finally:
+            engine_for(url=url).dispose()  # hold no connection to the service's database between tests
 
     def client(self, token: str | None) -> KneesimClient:
         return KneesimClient(url=self.url, token=token, timeout_s=30)
@@ -154,7 +169,8 @@ def wait_ready(url: str, proc: Process, *, timeout_s: float = 90) -> None:
     raise AssertionError(f"server not ready after {timeout_s} s:\n{proc.log_tail()}")
 
 
-def start_service(*, data_dir: Path, workers: int, env: dict[str, str] | None = None) -> LiveService:
+def _launch_service(*, data_dir: Path, workers: int, env: dict[str, str] | None = None) -> LiveService:
+    """`kneesim serve` started, not yet ready."""
     env = env or base_env()
     port = free_port()
     data_dir.mkdir(parents=True, exist_ok=True)
@@ -163,11 +179,15 @@ def start_service(*, data_dir: Path, workers: int, env: dict[str, str] | None = 
         env=env,
         log=data_dir / f"serve-{port}.log",
     ).start()
-    service = LiveService(data_dir=data_dir, env=env, port=port, server=server)
+    return LiveService(data_dir=data_dir, env=env, port=port, server=server)
+
+
+def start_service(*, data_dir: Path, workers: int, env: dict[str, str] | None = None) -> LiveService:
+    service = _launch_service(data_dir=data_dir, workers=workers, env=env)
     try:
-        wait_ready(service.url, server)
+        wait_ready(service.url, service.server)
     except BaseException:
-        server.stop()
+        service.stop()
         raise
     return service
 
@@ -179,6 +199,24 @@ def running_service(*, data_dir: Path, workers: int, env: dict[str, str] | None 
         yield service
     finally:
         service.stop()
+
+
+@contextmanager
+def running_services(
+    *, count: int, data_dir: Path, workers: int, env: dict[str, str] | None = None
+) -> Iterator[list[LiveService]]:
+    """``count`` API processes on one data dir, launched together and then waited for: their start-up (mostly
+    imports, ~10 s each here) overlaps instead of adding up. Stopped in reverse order."""
+    services: list[LiveService] = []
+    try:
+        for _ in range(count):
+            services.append(_launch_service(data_dir=data_dir, workers=workers, env=env))
+        for service in services:
+            wait_ready(service.url, service.server)
+        yield services
+    finally:
+        for service in reversed(services):
+            service.stop()
 
 
 def start_worker(*, data_dir: Path, workers: int, env: dict[str, str]) -> Process:

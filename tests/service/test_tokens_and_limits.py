@@ -10,7 +10,7 @@ import httpx
 
 from service.api.deps import TOKEN_CACHE_S
 from tests.service.jobs import SMALL
-from tests.service.svc_live import base_env, kneesim, running_service
+from tests.service.svc_live import base_env, kneesim, running_service, running_services
 
 
 def _auth(token: str) -> dict[str, str]:
@@ -20,10 +20,7 @@ def _auth(token: str) -> dict[str, str]:
 def test_revoked_token_stops_working_on_every_api_process_within_the_cache_time(tmp_path: Path) -> None:
     data = tmp_path / "data"
     env = base_env()
-    with (
-        running_service(data_dir=data, workers=0, env=env) as one,
-        running_service(data_dir=data, workers=0, env=env) as two,
-    ):
+    with running_services(count=2, data_dir=data, workers=0, env=env) as (one, two):
         token = one.token("carol")
         keep = one.token("dave")
         for api in (one, two):  # both processes now hold the token in their cache
