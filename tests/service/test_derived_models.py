@@ -19,7 +19,7 @@ from service.client import KneesimClient
 from service.worker.runner import resolve_model_paths
 from sim.geometry.smith2019 import convert
 from tests.service.jobs import SMALL
-from tests.service.svc_live import REPO, LiveService, kneesim, running_service
+from tests.service.svc_live import REPO, LiveService, kneesim
 
 ENVELOPE = {
     "format": "csv",
@@ -90,37 +90,38 @@ def test_ligament_envelope_job_stores_its_knee_model_for_reuse(service: LiveServ
 
 
 @pytest.mark.smith
-def test_mesh_knee_calibrated_once_then_reused(smith2019: Path, tmp_path: Path) -> None:
+def test_mesh_knee_calibrated_once_then_reused(service: LiveService, smith2019: Path, tmp_path: Path) -> None:
+    """Runs on the session's service as an owner no other test uses ("carol"); a service of its own would
+    check nothing more and cost a start-up and a cold worker process (~15 s)."""
     spec_file = tmp_path / "smith.json"
     spec_file.write_text(convert(folder=smith2019).model_dump_json())
     calibration = json.loads((REPO / "scripts" / "smoke" / "meniscus-calibration.json").read_text())["scenario"]
     # The smoke spec's 4 mm FE mesh (and a 3 mm one) has no vertex in a Smith medial horn element's 2.1 mm arc:
     # refused naming fe_element_size_mm (sim/calibration/meniscus_case.py); 2 mm clamps both horns.
     calibration["fe_element_size_mm"] = 2.0
-    with running_service(data_dir=tmp_path / "data", workers=1) as service:
-        token = service.token("carol")
-        upload = kneesim("model", "upload", str(spec_file), env=service.cli_env(token), timeout=600)
-        source_id = upload.stdout.strip().splitlines()[-1]
-        with service.client(token) as c:
-            source = c.get_model(model_id=source_id)
-            job = c.wait(
-                job_id=c.submit_job(kind="meniscus-calibration", model_id=source_id, scenario=calibration).id,
-                timeout_s=900,
-            )
-            assert job.status == "succeeded", job.error
-            model_id = job.calibrated_model_id
-            assert model_id is not None and model_id != source_id
-            stored = c.get_model(model_id=model_id)
-            assert stored.source_job_id == job.id
-            assert stored.parts == source.parts  # the same uploaded meshes
-            written = _artifact_json(c, job.id, "calibrated_model.json")
-            stored_spec = stored.spec.model_dump(mode="json")
-            # Paths as uploads keep them (relative to the data dir); resolved on this host, the artifact itself.
-            assert stored_spec["geometry"]["parts"] == source.spec.model_dump(mode="json")["geometry"]["parts"]
-            assert resolve_model_paths(model_spec=stored_spec, data_dir=service.data_dir) == written
-            # The calibration changed the medial links (the side it calibrated) and nothing else of the knee.
-            assert stored.spec.meniscus.medial.link != source.spec.meniscus.medial.link
-            assert stored.spec.model_copy(update={"meniscus": source.spec.meniscus}) == source.spec
-            rerun = c.wait(job_id=c.submit_job(kind="compression", model_id=model_id, scenario=SMALL).id, timeout_s=900)
-            assert rerun.status == "succeeded", rerun.error
-        _isolated(service, model_id, job.id, "carol")
+    token = service.token("carol")
+    upload = kneesim("model", "upload", str(spec_file), env=service.cli_env(token), timeout=600)
+    source_id = upload.stdout.strip().splitlines()[-1]
+    with service.client(token) as c:
+        source = c.get_model(model_id=source_id)
+        job = c.wait(
+            job_id=c.submit_job(kind="meniscus-calibration", model_id=source_id, scenario=calibration).id,
+            timeout_s=900,
+        )
+        assert job.status == "succeeded", job.error
+        model_id = job.calibrated_model_id
+        assert model_id is not None and model_id != source_id
+        stored = c.get_model(model_id=model_id)
+        assert stored.source_job_id == job.id
+        assert stored.parts == source.parts  # the same uploaded meshes
+        written = _artifact_json(c, job.id, "calibrated_model.json")
+        stored_spec = stored.spec.model_dump(mode="json")
+        # Paths as uploads keep them (relative to the data dir); resolved on this host, the artifact itself.
+        assert stored_spec["geometry"]["parts"] == source.spec.model_dump(mode="json")["geometry"]["parts"]
+        assert resolve_model_paths(model_spec=stored_spec, data_dir=service.data_dir) == written
+        # The calibration changed the medial links (the side it calibrated) and nothing else of the knee.
+        assert stored.spec.meniscus.medial.link != source.spec.meniscus.medial.link
+        assert stored.spec.model_copy(update={"meniscus": source.spec.meniscus}) == source.spec
+        rerun = c.wait(job_id=c.submit_job(kind="compression", model_id=model_id, scenario=SMALL).id, timeout_s=900)
+        assert rerun.status == "succeeded", rerun.error
+    _isolated(service, model_id, job.id, "carol")
