@@ -25,6 +25,11 @@ fi
 export RERUN_ANALYTICS=0 MPLBACKEND=Agg
 # Compile and cache the numba kernels once (~110 s cold, a few s when cached) so no job or test pays for it.
 .venv/bin/python -m sim.warmup
+# Byte-compile the product once (a few s). Where PYTHONDONTWRITEBYTECODE is set (this machine's environment sets
+# it) nothing else writes .pyc files for the checkout, so every `kneesim serve` / `kneesim worker` / CLI process
+# the service tests start compiled its ~140 modules again: ~2 s more per API start-up here (measured: 10.2 s
+# against 8.1 s to import the app and its scenario registry).
+.venv/bin/python -m compileall -q schemas service sim
 .venv/bin/ruff check .
 .venv/bin/mypy
 # The 25 slowest tests are listed at the end (the suite aims at ≲ 20 min on 2 cores).
