@@ -21,12 +21,20 @@ from sim.geometry.smith2019 import convert
 from tests.service.jobs import SMALL
 from tests.service.svc_live import REPO, LiveService, kneesim
 
+# Rest (the default knee's tibia origin in the femur frame, mm), 4 mm anterior, 4 mm posterior with 3° varus. The
+# tibia at the femur's origin (all zeros) would sit 22.6 mm up inside the femur: every bundle then reads 15–35 %
+# shorter than at rest and the derived knee's compression pulled the tibia through the femur (it "succeeded"
+# before the penetration guard's bone check).
+_REST_MM = (-1.01, 3.61, -22.615)
 ENVELOPE = {
     "format": "csv",
     "text": (
         "time_s,flexion_deg,tibia_x_mm,tibia_y_mm,tibia_z_mm,tibia_rx_deg,tibia_ry_deg,tibia_rz_deg,"
         "patella_x_mm,patella_y_mm,patella_z_mm,patella_rx_deg,patella_ry_deg,patella_rz_deg\n"
-        "0,0,0,0,0,0,0,0,0,0,0,0,0,0\n1,0,0,4,0,0,0,0,0,0,0,0,0,0\n2,0,0,-4,0,0,3,0,0,0,0,0,0,0\n"
+        + "".join(
+            f"{t},0,{_REST_MM[0]},{_REST_MM[1] + dy},{_REST_MM[2]},0,{varus},0,0,0,0,0,0,0\n"
+            for t, dy, varus in ((0, 0.0, 0), (1, 4.0, 0), (2, -4.0, 3))
+        )
     ),
 }
 
@@ -62,7 +70,9 @@ def test_ligament_envelope_job_stores_its_knee_model_for_reuse(service: LiveServ
     with service.client(alice) as c:
         before = {m.id for m in c.list_models(limit=200).items}
         job = c.wait(
-            job_id=c.submit_job(kind="ligaments-from-envelope", scenario={"envelope": ENVELOPE, "factor": 0.8}).id,
+            # factor 0.97: this envelope spans ±4 mm and 3° only; the thesis's 0.85 is for a full laxity envelope,
+            # over which the bundles stretch ~18 % (with it the bundles here would be pre-strained 10–17 % at rest)
+            job_id=c.submit_job(kind="ligaments-from-envelope", scenario={"envelope": ENVELOPE, "factor": 0.97}).id,
             timeout_s=600,
         )
         assert job.status == "succeeded", job.error
