@@ -116,7 +116,6 @@ def check_pass_through(*, callback: Any, data: Any, time_s: float) -> None:
     contact = getattr(callback, "contact", None)
     if contact is None:
         return
-    d = data
     grids = _bone_grids.get(callback)
     if grids is None:
         knee = callback.knee
@@ -132,9 +131,9 @@ def check_pass_through(*, callback: Any, data: Any, time_s: float) -> None:
         grid = grids.get(patch.body_b)
         if grid is None:
             continue
-        ra, rb = d.xmat[patch.body_a].reshape(3, 3), d.xmat[patch.body_b].reshape(3, 3)
-        world = patch.points_a_m @ ra.T + d.xpos[patch.body_a]
-        inside = -float(np.min(grid.distance((world - d.xpos[patch.body_b]) @ rb)))
+        ra, rb = data.xmat[patch.body_a].reshape(3, 3), data.xmat[patch.body_b].reshape(3, 3)
+        world = patch.points_a_m @ ra.T + data.xpos[patch.body_a]
+        inside = -float(np.min(grid.distance((world - data.xpos[patch.body_b]) @ rb)))
         if inside > PASS_THROUGH_MARGIN_M:
             bone = "femur" if patch.body_b == callback.knee.femur_body else "tibia"
             raise SimulationDiverged(

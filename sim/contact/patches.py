@@ -512,6 +512,12 @@ class ContactModel:
         """Trilinear penetration (−distance, m) at (3, n) shifted indices ``u``; ``bounds``: the columns of each
         grid block. Element-wise only (no reductions), so a sample's value does not depend on which other
         samples are looked up with it."""
+        row, frac = self._cell_rows(u, bounds)
+        return evaluate_cells(self._cells, row, frac)
+
+    @staticmethod
+    def _cell_rows(u: FloatArray, bounds: Sequence[tuple[int, int, _GridBlock]]) -> tuple[FloatArray, FloatArray]:
+        """(cell-table rows (n,), in-cell fractions (3, n)) of (3, n) shifted indices ``u``, per grid block."""
         floor = np.floor(u)
         frac = u - floor
         row = np.empty(u.shape[1])
@@ -522,7 +528,7 @@ class ContactModel:
                 np.dot(block.cell_strides, cell, out=row[lo:hi])
                 if block.cell_offset:
                     row[lo:hi] += block.cell_offset
-        return evaluate_cells(self._cells, row, frac)
+        return row, frac
 
     def _candidates(self, u: FloatArray, slots: IntArray) -> NDArray[np.bool_]:
         """Which samples at (3, n) shifted indices ``u`` (sorted ``slots``) lie within the culling margin of a
@@ -541,8 +547,8 @@ class ContactModel:
         return near
 
     def _lumped_lookup(self, affine: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Per-patch (internal order) Σw, Σw·u and the deepest slot's u (7, P) and δ = max w (P,), w = max(penetration,
-        0) per slot.
+        """Per-patch (internal order) Σw, Σw·u, the deepest slot's u, Σw·n̂ and the deepest slot's n̂ (13, P) and
+        δ = max w (P,), w = max(penetration, 0) per slot.
 
         Culled or not, the arrays reduced are the same (slots not looked up provably have w = 0), so the sums
         are identical bit for bit.
@@ -624,16 +630,8 @@ class ContactModel:
     def _distance_gradients(self, u: FloatArray) -> FloatArray:
         """(3, n) gradient of each slot's cell's trilinear distance at shifted indices ``u`` (3, n), per index unit
         (all slots, every grid block): the derivative of the interpolant :meth:`_penetration` evaluates."""
-        floor = np.floor(u)
-        row = np.empty(u.shape[1])
-        for lo, hi, block in self._full_bounds:
-            if hi > lo:
-                cell = floor[:, lo:hi].copy()
-                clip_cells(cell, block.cell_upper)
-                np.dot(block.cell_strides, cell, out=row[lo:hi])
-                if block.cell_offset:
-                    row[lo:hi] += block.cell_offset
-        return cell_gradients(self._cells, row, u - floor)
+        row, frac = self._cell_rows(u, self._full_bounds)
+        return cell_gradients(self._cells, row, frac)
 
     def _lumped(self, data: mujoco.MjData, affine: FloatArray) -> tuple[ContactResult, FloatArray]:
         sums, delta = self._lumped_lookup(affine)
@@ -667,7 +665,7 @@ class ContactModel:
         # δ̇ of δ (the deepest sample's depth) = −n_d·(v_A − v_B)(p_d) at the deepest sample p_d, n_d the gradient
         # there (the centroid's normal velocity would read tangential sliding over a curved patch as δ̇), with
         # v(p) = v0 + ω × p, v0 = v − ω × subtree_com[root] per body (cvel is about the root's subtree COM);
-        # n·(Δω × p) = Δω·(p × n). The force acts along the centroid's n; p × n gives its moments.
+        # n·(Δω × p) = Δω·(p × n). The force acts at the centroid along the mean normal; p × n gives its moments.
         cvel = data.cvel
         spin = cvel[:, :3].T
         crossed = _cross_columns(
